@@ -13,6 +13,7 @@ from dadt_ros.beams import (
     fit_beam_model,
     inclination,
     kitti_scan_rows,
+    match_beams,
     pseudo_low_beam,
     ring_agreement,
     select_beams,
@@ -296,3 +297,42 @@ def test_kitti_scan_rows_follow_the_point_order() -> None:
     az = np.where(az > np.pi, az - 2 * np.pi, az)
     points = np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], axis=1)
     np.testing.assert_array_equal(kitti_scan_rows(points), np.repeat([0, 1], 50))
+
+
+PANDAR40_LIKE = np.r_[-25.0, -19.0, np.arange(-14.0, -6.0, 1.0), np.linspace(-6.0, 2.0, 25), 3, 5, 8, 11, 15]
+
+
+def test_match_beams_keeps_the_nearest_beam_of_each_source_elevation() -> None:
+    centers = np.radians(HDL64_ELEVATIONS[::-1])  # ascending, as assignments give them
+    kept = match_beams(centers, PANDAR40_LIKE)
+    assert np.all(np.diff(kept) > 0) and len(kept) <= len(PANDAR40_LIKE)
+    for elevation in PANDAR40_LIKE:
+        assert np.argmin(np.abs(np.degrees(centers) - elevation)) in kept
+    # The dense horizon band of the source keeps (nearly) every beam of the upper block there,
+    # which an even 64 -> 40 pick does not.
+    band = np.flatnonzero((np.degrees(centers) > -6.0) & (np.degrees(centers) < 2.0))
+    assert np.isin(band, kept).mean() > 0.9
+    assert np.isin(band, select_beams(64, 40)).mean() < 0.7
+    # Source beams above the scan's field all map to its top beam, kept once.
+    assert kept[-1] == 63 and np.sum(kept == 63) == 1
+    with pytest.raises(BeamError, match="source elevations"):
+        match_beams(centers, [])
+    with pytest.raises(BeamError, match="source elevations"):
+        match_beams(centers, [0.0, np.nan])
+
+
+def test_plbg_matched_to_source_elevations(hdl64: tuple[np.ndarray, np.ndarray]) -> None:
+    points, ring = hdl64
+    result = pseudo_low_beam(points, ring=ring, source_elevations_deg=PANDAR40_LIKE)
+    kept_rings = result.assignment.rings[result.kept_beams]
+    np.testing.assert_array_equal(result.mask, np.isin(ring, kept_rings))
+    assert result.beams_kept == len(match_beams(result.assignment.centers, PANDAR40_LIKE))
+    # Clustering corrects for the lasers' mounting offsets, so it matches the true elevations
+    # (ring medians of eq. 1 are biased by those offsets and may pick neighbouring beams).
+    clustered = pseudo_low_beam(points, source_elevations_deg=PANDAR40_LIKE)
+    true_match = match_beams(np.radians(np.sort(HDL64_ELEVATIONS)), PANDAR40_LIKE)
+    np.testing.assert_array_equal(clustered.kept_beams, true_match)
+    with pytest.raises(BeamError, match="either target_beams or source_elevations_deg"):
+        pseudo_low_beam(points, 40, ring=ring, source_elevations_deg=PANDAR40_LIKE)
+    with pytest.raises(BeamError, match="either target_beams or source_elevations_deg"):
+        pseudo_low_beam(points, ring=ring)

@@ -25,7 +25,7 @@ from dadt_ros.beams.model import (
     assign_beams,
     fit_beam_model,
 )
-from dadt_ros.beams.plbg import PLBGResult, pseudo_low_beam, select_beams
+from dadt_ros.beams.plbg import PLBGResult, match_beams, pseudo_low_beam, select_beams
 from dadt_ros.beams.spherical import BeamError, azimuth, inclination, spherical
 
 __all__ = [
@@ -42,6 +42,7 @@ __all__ = [
     "fit_beam_model",
     "inclination",
     "kitti_scan_rows",
+    "match_beams",
     "pseudo_low_beam",
     "ring_agreement",
     "select_beams",

@@ -1,7 +1,15 @@
-"""Pseudo Low-Beam Generation (PLBG): keep an evenly spaced subset of a scan's beams."""
+"""Pseudo Low-Beam Generation (PLBG): keep a subset of a scan's beams.
+
+Two selections: evenly spaced in inclination order (the paper's rule) or matched to the source
+sensor's elevation table (keep, for each source beam, the target beam nearest in elevation).
+The second matters when the source's beams are not evenly spaced: a Pandar40 has 0.33 deg
+spacing around the horizon and 1-6 deg elsewhere, so an even 64 -> 40 pick of an HDL-64E leaves
+the horizon band, where the cars are, at 60 % of the source's density.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +57,20 @@ def select_beams(num_found: int, target: int) -> np.ndarray:
     return np.rint(np.linspace(0, num_found - 1, target)).astype(np.int64)
 
 
+def match_beams(centers_rad: np.ndarray, source_elevations_deg: Sequence[float]) -> np.ndarray:
+    """Indices (ascending, unique) of the beams whose inclinations ``centers_rad`` are nearest to
+    some elevation of ``source_elevations_deg``. Source beams outside the scan's vertical field
+    map to its outermost beam, so at most ``len(source_elevations_deg)`` beams are kept."""
+    centers = np.asarray(centers_rad, dtype=np.float64)
+    source = np.radians(np.asarray(source_elevations_deg, dtype=np.float64))
+    if centers.ndim != 1 or len(centers) == 0:
+        raise BeamError("need at least one beam inclination to match")
+    if source.ndim != 1 or len(source) == 0 or not np.all(np.isfinite(source)):
+        raise BeamError("source elevations must be a non-empty list of finite degrees")
+    nearest = np.argmin(np.abs(centers[None, :] - source[:, None]), axis=1)
+    return np.unique(nearest).astype(np.int64)
+
+
 def _every_nth_in_azimuth(
     azimuth: np.ndarray, labels: np.ndarray, mask: np.ndarray, stride: int
 ) -> None:
@@ -62,8 +84,9 @@ def _every_nth_in_azimuth(
 
 def pseudo_low_beam(
     points: np.ndarray,
-    target_beams: int,
+    target_beams: int | None = None,
     *,
+    source_elevations_deg: Sequence[float] | None = None,
     num_beams: int | None = None,
     ring: np.ndarray | None = None,
     azimuth_stride: int = 1,
@@ -72,19 +95,24 @@ def pseudo_low_beam(
     min_range: float = DEFAULT_MIN_RANGE,
     model: BeamModel | None = None,
 ) -> PLBGResult:
-    """Pseudo low-beam copy of ``points`` with ``target_beams`` of its beams.
+    """Pseudo low-beam copy of ``points`` with ``target_beams`` of its beams, or with the beams
+    nearest the source sensor's ``source_elevations_deg`` (give exactly one of the two).
 
     Beams come from :func:`~dadt_ros.beams.model.assign_beams` (``num_beams``, ``ring``,
-    ``method``, ``geometry``, ``min_range``, ``model`` as there); :func:`select_beams` picks the
-    kept ones. ``azimuth_stride`` > 1 also keeps only every n-th point of each kept beam in
+    ``method``, ``geometry``, ``min_range``, ``model`` as there); :func:`select_beams` (or
+    :func:`match_beams`) picks the kept ones. ``azimuth_stride`` > 1 also keeps only every n-th point of each kept beam in
     azimuth order, lowering the horizontal resolution. Deterministic.
     """
     pts = check_points(points)
-    target_beams = check_count(target_beams, "target_beams")
+    if (target_beams is None) == (source_elevations_deg is None):
+        raise BeamError("give either target_beams or source_elevations_deg")
     azimuth_stride = check_count(azimuth_stride, "azimuth_stride")
     x, y, z = xyz64(pts)
     assignment = assign_xyz(x, y, z, num_beams, ring, method, geometry, min_range, model)
-    kept_beams = select_beams(assignment.num_beams, target_beams)
+    if source_elevations_deg is not None:
+        kept_beams = match_beams(assignment.centers, source_elevations_deg)
+    else:
+        kept_beams = select_beams(assignment.num_beams, check_count(target_beams, "target_beams"))
     keep = np.zeros(assignment.num_beams, dtype=bool)
     keep[kept_beams] = True
     mask = keep[assignment.labels]

@@ -42,8 +42,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="keep every cell's checkpoint under OUT/checkpoints (default: only those reused)",
     )
     parser.add_argument("--threads", type=int, help="torch CPU threads")
+    parser.add_argument(
+        "--shard",
+        type=shard_arg,
+        metavar="I/N",
+        help="run only every N-th cell starting at I (0-based), so N processes can share OUT; "
+        "figures are drawn by shard 0",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.set_defaults(func=handler)
+
+
+def shard_arg(text: str) -> tuple[int, int]:
+    """``I/N`` with 0 <= I < N."""
+    try:
+        index, count = (int(part) for part in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected I/N such as 0/2, got {text!r}") from None
+    if not (count >= 1 and 0 <= index < count):
+        raise argparse.ArgumentTypeError(f"need 0 <= I < N, got {text!r}")
+    return index, count
 
 
 def handler(args: argparse.Namespace) -> int:
@@ -75,6 +93,7 @@ def handler(args: argparse.Namespace) -> int:
         keep_checkpoints=args.keep_checkpoints,
         progress=not args.no_progress,
         command=_rebuild_command(args),
+        shard=args.shard,
     )
     print(report)
     return 0

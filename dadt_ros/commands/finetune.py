@@ -14,7 +14,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Finetune --init on frames of a KITTI-layout root (real or simulated). Both methods "
             "keep the pre-trained backbone and start a new head; dadt adds a frozen teacher "
-            "backbone fed the target cloud resampled to --source-beams beams (PLBG) and the BEV "
+            "backbone fed the target cloud resampled to the source sensor's beams (PLBG) and the BEV "
             "object (L_o) and context (L_c) similarity losses. A seeded part of the frames is "
             "held out to choose the checkpoint written to --out."
         ),
@@ -30,7 +30,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--no-lo", action="store_true", help="ablation: no object similarity loss")
     parser.add_argument("--no-lc", action="store_true", help="ablation: no context similarity loss")
-    parser.add_argument("--source-beams", type=int, default=40, help="beams of the source sensor")
+    parser.add_argument(
+        "--plbg-select",
+        choices=["match", "even"],
+        default="match",
+        help="PLBG beams: match keeps the target beams nearest the source sensor's elevations "
+        "(default); even keeps --source-beams evenly spaced beams (the paper's rule)",
+    )
+    parser.add_argument(
+        "--source-sensor",
+        help="sensor profile whose elevations 'match' uses (default: the checkpoint's sensor)",
+    )
+    parser.add_argument(
+        "--source-beams", type=int, default=40, help="beams of the source sensor (even PLBG)"
+    )
     parser.add_argument("--lambda-c", type=float, default=1.0)
     parser.add_argument("--lambda-o", type=float, default=1.0)
     parser.add_argument("--steps", type=int, default=400, help="optimiser steps")
@@ -81,6 +94,8 @@ def handler(args: argparse.Namespace) -> int:
         lambda_c=args.lambda_c,
         lambda_o=args.lambda_o,
         source_beams=args.source_beams,
+        plbg_select=args.plbg_select,
+        source_sensor=args.source_sensor,
         steps=args.steps,
         batch_size=args.batch_size,
         lr=args.lr,

@@ -59,19 +59,34 @@ def box_cell_weights(
     return weights / weights.sum(1, keepdim=True)
 
 
+def frame_cell_weights(
+    boxes: list[torch.Tensor], height: int, width: int, geometry: BevGeometry
+) -> list[torch.Tensor | None]:
+    """:func:`box_cell_weights` of every frame (None for a frame without boxes); teacher and
+    student maps share one grid, so DADT computes these once per batch."""
+    return [
+        box_cell_weights(frame_boxes, height, width, geometry) if len(frame_boxes) else None
+        for frame_boxes in boxes
+    ]
+
+
 def pool_object_features(
     bev: torch.Tensor,
     boxes: list[torch.Tensor],
     classes: list[torch.Tensor],
     geometry: BevGeometry,
+    cell_weights: list[torch.Tensor | None] | None = None,
 ) -> ObjectFeatures:
-    """Object BEV features ``z_i``: the mean of ``bev`` over the cells inside each GT box."""
+    """Object BEV features ``z_i``: the mean of ``bev`` over the cells inside each GT box
+    (``cell_weights``: :func:`frame_cell_weights` of these boxes, computed here when None)."""
     _, channels, height, width = bev.shape
+    if cell_weights is None:
+        cell_weights = frame_cell_weights(boxes, height, width, geometry)
     feats, batch_idx, class_idx = [], [], []
     for b, (frame_boxes, frame_classes) in enumerate(zip(boxes, classes, strict=True)):
         if len(frame_boxes) == 0:
             continue
-        weights = box_cell_weights(frame_boxes, height, width, geometry).to(bev.dtype)
+        weights = cell_weights[b].to(bev.dtype)
         feats.append(weights @ bev[b].reshape(channels, -1).T)
         batch_idx.append(torch.full((len(frame_boxes),), b, dtype=torch.long, device=bev.device))
         class_idx.append(frame_classes.to(device=bev.device, dtype=torch.long))
@@ -112,17 +127,20 @@ def context_similarity_loss(
     """
     _, channels, height, width = student_bev.shape
     scale = channels**-0.5 if scaled else 1.0
-    loss = student_bev.new_zeros(())
+    loss = student_bev.new_zeros((), dtype=torch.float64)
     frames = torch.unique(student.batch_index)
     for b in frames:
         in_frame = student.batch_index == b
-        f_s = student_bev[b].reshape(channels, -1)
-        f_t = teacher_bev[b].reshape(channels, -1)
+        # mean_{c,p} (F_T s_T - F_S s_S)^2 = mean_p (s_T^2 |F_T|^2 - 2 s_T s_S F_T.F_S
+        # + s_S^2 |F_S|^2) / C with the channel sums taken once per frame instead of full
+        # (C, H*W) products per class. float64 keeps the expansion exact when F_T ~ F_S.
+        f_s = student_bev[b].reshape(channels, -1).double()
+        f_t = teacher_bev[b].reshape(channels, -1).double()
+        tt, ts, ss = (f_t * f_t).sum(0), (f_t * f_s).sum(0), (f_s * f_s).sum(0)
         for c in torch.unique(student.class_index[in_frame]):
             rows = in_frame & (student.class_index == c)
-            query_s = student.features[rows].mean(0)
-            query_t = teacher.features[rows].mean(0)
-            attended_s = f_s * (scale * (query_s @ f_s))
-            attended_t = f_t * (scale * (query_t @ f_s))
-            loss = loss + torch.mean((attended_t - attended_s) ** 2)
-    return loss / max(len(frames), 1)
+            sim_s = scale * (student.features[rows].double().mean(0) @ f_s)
+            sim_t = scale * (teacher.features[rows].double().mean(0) @ f_s)
+            squared = sim_t * sim_t * tt - 2 * sim_t * sim_s * ts + sim_s * sim_s * ss
+            loss = loss + squared.sum() / (channels * height * width)
+    return (loss / max(len(frames), 1)).to(student_bev.dtype)

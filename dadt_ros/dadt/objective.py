@@ -16,6 +16,7 @@ from torch import nn
 from dadt_ros.dadt.losses import (
     BevGeometry,
     context_similarity_loss,
+    frame_cell_weights,
     object_similarity_loss,
     pool_object_features,
 )
@@ -81,8 +82,9 @@ class DadtLoss:
             f_t = self.teacher(teacher_batch).float()
         f_s = out["bev"].float()
         boxes, classes = _gt_lists(batch)
-        z_s = pool_object_features(f_s, boxes, classes, self.geometry)
-        z_t = pool_object_features(f_t, boxes, classes, self.geometry)
+        cells = frame_cell_weights(boxes, f_s.shape[2], f_s.shape[3], self.geometry)
+        z_s = pool_object_features(f_s, boxes, classes, self.geometry, cells)
+        z_t = pool_object_features(f_t, boxes, classes, self.geometry, cells)
         l_o = object_similarity_loss(z_t, z_s) if w.use_lo else f_s.new_zeros(())
         l_c = (
             context_similarity_loss(f_t, f_s, z_t, z_s, scaled=w.scaled_similarity)

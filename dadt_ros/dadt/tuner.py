@@ -29,6 +29,10 @@ from dadt_ros.train import DetectionDataset, DetectionLoss, TrainConfig, Trainer
 from dadt_ros.train.dataset import AugmentConfig
 
 METHODS = ("vanilla", "dadt")
+#: PLBG beam selections: ``match`` keeps the target beams nearest the source sensor's elevation
+#: table (this project's default, see :mod:`dadt_ros.beams.plbg`), ``even`` keeps
+#: ``source_beams`` evenly spaced beams (the paper's rule).
+PLBG_SELECTIONS = ("match", "even")
 
 
 @dataclass
@@ -45,6 +49,8 @@ class FinetuneConfig:
     lambda_c: float = 1.0
     lambda_o: float = 1.0
     source_beams: int = 40
+    plbg_select: str = "match"
+    source_sensor: str | None = None  # None: the checkpoint's sensor (its elevation table)
     steps: int = 400
     batch_size: int = 4
     lr: float = 2e-3
@@ -65,6 +71,8 @@ class FinetuneConfig:
             raise ValueError("steps and batch_size must be >= 1 and val_fraction in [0, 1)")
         if self.source_beams < 1:
             raise ValueError("source_beams must be >= 1")
+        if self.plbg_select not in PLBG_SELECTIONS:
+            raise ValueError(f"plbg_select must be one of {PLBG_SELECTIONS}")
 
     @property
     def weights(self) -> DadtWeights:
@@ -114,15 +122,37 @@ def with_teacher_mask(frame: LabelledFrame, mask: np.ndarray) -> LabelledFrame:
     return out
 
 
+def source_elevations(config: FinetuneConfig, checkpoint_sensor: str) -> tuple[float, ...] | None:
+    """The source sensor's beam elevations (degrees) that ``match`` PLBG keeps, None for ``even``."""
+    if config.plbg_select != "match":
+        return None
+    from dadt_ros.sim.profiles import PROFILES
+
+    sensor = config.source_sensor or checkpoint_sensor
+    if sensor not in PROFILES:
+        raise ValueError(
+            f"PLBG 'match' needs the source sensor's elevation table, but {sensor!r} is not one "
+            f"of {sorted(PROFILES)}: pass source_sensor, or plbg_select='even' with source_beams"
+        )
+    return PROFILES[sensor].elevations_deg
+
+
 def teacher_masks(
-    frames: Sequence[LabelledFrame], config: FinetuneConfig
+    frames: Sequence[LabelledFrame],
+    config: FinetuneConfig,
+    elevations_deg: Sequence[float] | None = None,
 ) -> tuple[list[LabelledFrame], float]:
-    """Attach the PLBG keep-mask to every frame (all ones without PLBG); returns the seconds spent."""
+    """Attach the PLBG keep-mask to every frame (all ones without PLBG); returns the seconds
+    spent. ``elevations_deg`` given: keep the beams nearest them, else ``source_beams`` evenly."""
     started = time.perf_counter()
     out = []
     for frame in frames:
         if config.method == "dadt" and config.plbg:
-            mask = pseudo_low_beam(frame.points, config.source_beams, ring=frame.ring).mask
+            if elevations_deg is not None:
+                selection = {"source_elevations_deg": elevations_deg}
+            else:
+                selection = {"target_beams": config.source_beams}
+            mask = pseudo_low_beam(frame.points, ring=frame.ring, **selection).mask
         else:
             mask = np.ones(len(frame.points), dtype=bool)
         out.append(with_teacher_mask(frame, mask))
@@ -196,7 +226,8 @@ def finetune(
         train_frames, val_frames = split_frames(frames, config.val_fraction, config.seed)
     else:
         train_frames = list(frames)
-    masked, plbg_seconds = teacher_masks(train_frames, config)
+    elevations = source_elevations(config, meta.sensor) if config.plbg else None
+    masked, plbg_seconds = teacher_masks(train_frames, config, elevations)
 
     source_train = meta.config.get("train", {})
     augment = source_train.get("augment") if config.augment is None else config.augment

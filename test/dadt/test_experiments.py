@@ -1,3 +1,4 @@
+import argparse
 import json
 import re
 from dataclasses import replace
@@ -204,7 +205,10 @@ def _cell(spec, value, method_seconds):
         "reused_from": None,
         "wall_seconds": 60.0,
         "command": "dadt experiment table1 --out R",
-        "protocol": {"steps": 200, "batch_size": 4, "validations": 4, "quick": False},
+        "protocol": {  # the budget of the default protocol, so the report counts the cell
+            key: getattr(protocols.full_protocol(), key)
+            for key in ("steps", "batch_size", "validations", "quick")
+        },
         "source": {"path": "src.pt", "sha256": "ab" * 32},
     }
 
@@ -316,3 +320,31 @@ def test_bad_names_and_missing_init_are_clear_errors(tmp_path, capsys):
     )
     assert code == 1 and "missing.pt not found" in capsys.readouterr().err
     assert main(["experiment", "report", "--out", str(tmp_path / "empty")]) == 1
+
+
+def test_shards_split_the_cells_and_finish_the_experiment_together(quick_run, tmp_path, monkeypatch):
+    monkeypatch.setenv("DADT_CACHE", str(quick_run["cache"]))
+    out, protocol = tmp_path / "sharded", quick_run["protocol"]
+    plan = [s.key for s in plan_table1(protocol)]
+    logs: list[str] = []
+    run = dict(progress=False, log=logs.append)
+    _, first = run_experiments(["table1"], out, protocol, quick_run["source"], shard=(0, 2), **run)
+    done = set(CellStore(out).all())
+    assert done == set(plan[0::2]) and first.finetunes == len(plan[0::2])
+    status = json.loads((out / "protocols.json").read_text())["table1"]["status"]
+    assert status == "running (1 of 2 shards done)"
+    assert "Status: running (1 of 2 shards done)" in (out / "report.md").read_text()
+    _, second = run_experiments(["table1"], out, protocol, quick_run["source"], shard=(1, 2), **run)
+    assert set(CellStore(out).all()) == set(plan) and second.finetunes == len(plan[1::2])
+    assert json.loads((out / "protocols.json").read_text())["table1"]["status"] == "done"
+    with pytest.raises(ValueError, match="shard"):
+        run_experiments(["table1"], out, protocol, quick_run["source"], shard=(2, 2), **run)
+
+
+def test_shard_argument_is_checked(tmp_path, capsys):
+    from dadt_ros.commands.experiment import shard_arg
+
+    assert shard_arg("1/3") == (1, 3)
+    for bad in ("3/3", "a/2", "1", "-1/2"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            shard_arg(bad)

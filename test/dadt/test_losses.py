@@ -111,3 +111,47 @@ def test_gradients_reach_the_student_only_and_vanish_at_agreement():
     loss2.backward()
     assert f_s.grad is not None and f_s.grad.abs().sum() > 0
     assert not f_t2.requires_grad
+
+
+def _direct_context_loss(f_t, f_s, teacher, student):
+    """Eqs. 3-5 written out with full (C, H*W) products, as the paper states them."""
+    channels = f_s.shape[1]
+    loss, frames = 0.0, torch.unique(student.batch_index)
+    for b in frames:
+        fs, ft = f_s[b].reshape(channels, -1), f_t[b].reshape(channels, -1)
+        for c in torch.unique(student.class_index[student.batch_index == b]):
+            rows = (student.batch_index == b) & (student.class_index == c)
+            sim_s = student.features[rows].mean(0) @ fs / math.sqrt(channels)
+            sim_t = teacher.features[rows].mean(0) @ fs / math.sqrt(channels)
+            loss = loss + ((ft * sim_t - fs * sim_s) ** 2).mean()
+    return loss / len(frames)
+
+
+@pytest.mark.parametrize("offset", [1.0, 1e-4])
+def test_context_loss_value_and_gradient_equal_the_direct_form(offset):
+    # offset 1e-4: teacher and student nearly agree, where an expanded square in float32
+    # would cancel; the loss must still be exact.
+    torch.manual_seed(2)
+    f_s = torch.randn(2, 16, 8, 8, dtype=torch.float64)
+    f_t = f_s + offset * torch.randn_like(f_s)
+    z_s = torch.randn(5, 16, dtype=torch.float64)
+    z_t = z_s + offset * torch.randn_like(z_s)
+    # the same float32-rounded inputs for both, so only the arithmetic differs
+    f_s, f_t, z_s, z_t = (v.float().double() for v in (f_s, f_t, z_s, z_t))
+    batch, cls = [0, 0, 1, 1, 1], [0, 1, 0, 0, 2]
+    grads = []
+    # ours on float32 maps against the direct form in float64
+    for fn, dtype in ((context_similarity_loss, torch.float32), (_direct_context_loss, torch.float64)):
+        leaf = f_s.clone().to(dtype).requires_grad_(True)
+        zs = _objects(z_s, cls, batch)
+        zs.features = zs.features.to(dtype).requires_grad_(True)
+        teacher = _objects(z_t, cls, batch)
+        teacher.features = teacher.features.to(dtype)
+        loss = fn(f_t.to(dtype), leaf, teacher, zs)
+        loss.backward()
+        grads.append((loss.item(), leaf.grad.clone(), zs.features.grad.clone()))
+    (got, g_map, g_obj), (want, w_map, w_obj) = grads
+    assert got == pytest.approx(want, rel=1e-4)
+    for got_grad, want_grad in ((g_map, w_map), (g_obj, w_obj)):
+        scale = want_grad.abs().max().item()
+        torch.testing.assert_close(got_grad.double(), want_grad, rtol=1e-3, atol=1e-4 * scale)

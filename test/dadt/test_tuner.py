@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 import torch
 
-from dadt_ros.dadt.tuner import FinetuneConfig, finetune, split_frames, teacher_masks
+from dadt_ros.dadt.tuner import (
+    FinetuneConfig,
+    finetune,
+    source_elevations,
+    split_frames,
+    teacher_masks,
+)
 from dadt_ros.models.checkpoint import load_checkpoint, save_checkpoint
 from dadt_ros.models.detector import build_detector
 from dadt_ros.sim import simulate
@@ -90,3 +96,25 @@ def test_ema_run_validates_the_average_and_moves_off_the_start(pretrained, targe
         not torch.equal(v, start[k]) for k, v in tuned.backbone.state_dict().items() if v.is_floating_point()
     )
     assert not list((tmp_path / "trainer").glob("checkpoints/*.pt"))  # only best.pt is written
+
+
+def test_match_plbg_uses_the_source_sensors_elevations(target_frames):
+    from dadt_ros.sim.profiles import PROFILES
+
+    match = FinetuneConfig(method="dadt")
+    assert source_elevations(match, "vlp16") == PROFILES["vlp16"].elevations_deg
+    assert source_elevations(FinetuneConfig(method="dadt", source_sensor="pandar40"), "vlp16") == (
+        PROFILES["pandar40"].elevations_deg
+    )
+    assert source_elevations(FinetuneConfig(method="dadt", plbg_select="even"), "vlp16") is None
+    with pytest.raises(ValueError, match="elevation table"):
+        source_elevations(match, "some_lidar")
+    with pytest.raises(ValueError, match="plbg_select"):
+        FinetuneConfig(plbg_select="random")
+    # hdl32 (1.33 deg apart) matched to a VLP-16 (2 deg apart over -15..15): beams nearest the
+    # 16 source elevations, fewer points than the original, more than 16 even beams of 32 would
+    # not guarantee: every kept point lies on a matched ring.
+    masked, _ = teacher_masks(target_frames[:1], match, PROFILES["vlp16"].elevations_deg)
+    kept = masked[0].points[:, 4] > 0
+    rings = np.unique(target_frames[0].ring[kept])
+    assert 10 <= len(rings) <= 16 and 0.2 < kept.mean() < 0.7

@@ -33,6 +33,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "vanilla": {"method": "vanilla"},
     "dadt": {"method": "dadt"},
     "no_plbg": {"method": "dadt", "plbg": False},
+    "even_plbg": {"method": "dadt", "plbg_select": "even"},
     "no_lo": {"method": "dadt", "use_lo": False},
     "no_lc": {"method": "dadt", "use_lc": False},
 }
@@ -53,6 +54,7 @@ class CellSpec:
     method: str | None
     eval_targets: tuple[str, ...]
     plbg: bool = True
+    plbg_select: str = "match"
     use_lo: bool = True
     use_lc: bool = True
     ema_decay: float | None = None
@@ -323,6 +325,7 @@ class CellRunner:
         return FinetuneConfig(
             method=spec.method,
             plbg=spec.plbg,
+            plbg_select=spec.plbg_select,
             use_lo=spec.use_lo,
             use_lc=spec.use_lc,
             source_beams=target.source_beams,

@@ -58,6 +58,7 @@ def plan_real(protocol: Protocol) -> list[CellSpec]:
 
 ABLATION_ROWS = (  # variant, label, PLBG, L_o, L_c
     ("dadt", "full DADT", True, True, True),
+    ("even_plbg", "even PLBG (paper's beam rule)", True, True, True),
     ("no_lc", "no L_c", True, True, False),
     ("no_lo", "no L_o", True, False, True),
     ("no_plbg", "no PLBG", False, True, True),

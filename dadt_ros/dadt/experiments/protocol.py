@@ -76,9 +76,9 @@ class Protocol:
     targets: tuple[Target, ...]
     quick: bool = False
     seeds: tuple[int, ...] = (0, 1, 2)
-    steps: int = 200
+    steps: int = 80
     batch_size: int = 4
-    validations: int = 4
+    validations: int = 3
     #: Every evaluation (and the source-model rows) scores inside camera 2's view: the models
     #: crop the front (second_small: x 0..51.2 m), and simulated roots label all around the car.
     eval_in_camera_view: bool = True
@@ -166,9 +166,10 @@ SIM_CLASSES = ("Car", "Pedestrian", "Cyclist")
 
 
 def full_protocol(
-    seeds: tuple[int, ...] = (0, 1, 2), steps: int = 200, batch_size: int = 4
+    seeds: tuple[int, ...] = (0, 1, 2), steps: int = 80, batch_size: int = 4
 ) -> Protocol:
-    """The paper's experiments at this project's scale (see docs/results/README.md)."""
+    """The paper's experiments at this project's scale (see docs/results/README.md). 80 steps
+    of batch 4 per run make the whole set about two hours on two cores (two shards)."""
     return Protocol(
         targets=(
             Target(
@@ -201,7 +202,7 @@ def full_protocol(
                 "real_kitti",
                 "real",
                 ("kitti",),
-                (16, 32, 48, 66),
+                (66,),  # every finetune block: real Cars are few (they enter at frame 109)
                 ("Car",),
                 sensor="hdl64",
                 pool_frames=66,

@@ -1,13 +1,17 @@
 """Run experiments by name into ``DIR`` and (re)write ``DIR/report.md`` and ``DIR/results.json``.
 
 ``DIR/protocols.json`` records the protocol each experiment last ran with, so the report (and
-``dadt experiment report``) rebuilds every table from the stored cells alone.
+``dadt experiment report``) rebuilds every table from the stored cells alone. Several processes
+may share ``DIR``, each running one shard (every N-th cell) of the same experiments: cells are
+written atomically and ``protocols.json`` is updated under a file lock.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -69,12 +73,17 @@ def run_experiments(
     progress: bool = True,
     command: str = "",
     log: Callable[[str], None] | None = None,
+    shard: tuple[int, int] | None = None,
 ) -> tuple[Path, CellRunner]:
     """Run ``names`` (``all`` = every experiment, in :data:`ORDER`); returns the report path and
-    the runner (its ``finetunes`` counts the finetunes this call ran)."""
+    the runner (its ``finetunes`` counts the finetunes this call ran). ``shard=(i, n)`` runs
+    only cells ``i, i + n, ...`` of each plan (and no figures unless ``i == 0`` and the figures
+    experiment is asked for), so ``n`` processes can share one ``out_dir``."""
     unknown = [n for n in names if n not in NAMES]
     if unknown or not names:
         raise ValueError(f"unknown experiment(s) {unknown}; choose from {list(NAMES)}")
+    if shard is not None and not (shard[1] >= 1 and 0 <= shard[0] < shard[1]):
+        raise ValueError(f"shard must be (i, n) with 0 <= i < n, got {shard}")
     selected = ORDER if "all" in names else tuple(n for n in ORDER if n in names)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -89,27 +98,70 @@ def run_experiments(
         command=command,
         log=log,
     )
-    protocols = _load_json(out_dir / PROTOCOLS_FILE)
+    index, count = shard or (0, 1)
     for name in selected:
-        protocols[name] = {"protocol": protocol.to_json(), "status": "running"}
-        atomic_write_json(out_dir / PROTOCOLS_FILE, protocols)
+        _mark(out_dir, name, protocol, None, count)
         try:
-            runner.run(EXPERIMENTS[name].plan(protocol))
-            if name == "figures":
+            plan = EXPERIMENTS[name].plan(protocol)
+            runner.run(plan[index::count])
+            if name == "figures" and index == 0:
+                # Figure models come from other shards' cells: wait for them by computing any
+                # missing one here (a finished cell is only read).
+                runner.run(plan)
                 make_figures(runner, protocol, out_dir, force)
-            protocols[name]["status"] = "done"
+            _mark(out_dir, name, protocol, index, count)
         except FileNotFoundError as error:
             if name != "real" or len(selected) == 1:
                 raise
             runner.log(f"{name}: skipped ({error})")
-            protocols[name]["status"] = f"skipped: {error}"
-        atomic_write_json(out_dir / PROTOCOLS_FILE, protocols)
-        _save_targets(out_dir, runner)
-        write_report(out_dir)  # after every experiment, so a long run shows its progress
+            _mark(out_dir, name, protocol, index, count, f"skipped: {error}")
+        with _locked(out_dir):
+            _save_targets(out_dir, runner)
+            write_report(out_dir)  # after every experiment, so a long run shows its progress
     work = out_dir / "work"
     if work.is_dir() and not any(work.iterdir()):
         work.rmdir()
     return out_dir / "report.md", runner
+
+
+@contextlib.contextmanager
+def _locked(out_dir: Path) -> Iterator[None]:
+    """An exclusive lock on ``out_dir`` between processes sharing it (released on exit)."""
+    with open(out_dir / ".lock", "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _mark(
+    out_dir: Path,
+    name: str,
+    protocol: Protocol,
+    finished_shard: int | None,
+    shards: int,
+    skipped: str | None = None,
+) -> None:
+    """Record in ``protocols.json`` that ``name`` runs with ``protocol`` (``finished_shard``
+    None: starting) or that one shard of it finished; "done" once every shard has."""
+    with _locked(out_dir):
+        protocols = _load_json(out_dir / PROTOCOLS_FILE)
+        wanted = json.loads(json.dumps(protocol.to_json()))
+        entry = protocols.get(name)
+        if entry is None or entry.get("protocol") != wanted or entry.get("shards") != shards:
+            entry = {"protocol": wanted, "status": "running", "shards": shards, "shards_done": []}
+        if finished_shard is not None:
+            entry["shards_done"] = sorted({*entry.get("shards_done", []), finished_shard})
+        done = len(entry["shards_done"])
+        if skipped:
+            entry["status"] = skipped
+        elif done == shards:
+            entry["status"] = "done"
+        else:
+            entry["status"] = "running" + (f" ({done} of {shards} shards done)" if done else "")
+        protocols[name] = entry
+        atomic_write_json(out_dir / PROTOCOLS_FILE, protocols)
 
 
 def _save_targets(out_dir: Path, runner: CellRunner) -> None:
