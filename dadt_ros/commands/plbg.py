@@ -1,4 +1,5 @@
-"""``dadt plbg``: Pseudo Low-Beam Generation, keep an evenly spaced subset of a scan's beams."""
+"""``dadt plbg``: Pseudo Low-Beam Generation, keep a subset of a scan's beams (evenly spaced, or
+those nearest a source sensor's elevation table)."""
 
 from __future__ import annotations
 
@@ -15,11 +16,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "plbg",
         help="pseudo low-beam copy of a LiDAR scan (e.g. 64 -> 32 beams)",
         description="Find a scan's beams (clustering of the inclination, DADT eq. 1), keep "
-        "--beams of them evenly spaced in inclination, optionally every n-th point in azimuth, "
+        "--beams of them evenly spaced in inclination (or, with --match SENSOR, the beams "
+        "nearest that sensor profile's elevations), optionally every n-th point in azimuth, "
         "and write the kept points as a KITTI float32 .bin.",
     )
     parser.add_argument("file", type=Path, help="KITTI .bin or nuScenes .pcd.bin point file")
-    parser.add_argument("--beams", type=int, required=True, help="number of beams to keep")
+    from dadt_ros.sim.profiles import PROFILES
+
+    keep = parser.add_mutually_exclusive_group(required=True)
+    keep.add_argument("--beams", type=int, help="number of beams to keep, evenly spaced")
+    keep.add_argument(
+        "--match",
+        choices=sorted(PROFILES),
+        help="keep the beams nearest this sensor profile's elevations (what DADT's teacher sees)",
+    )
     parser.add_argument("--out", type=Path, required=True, help="output KITTI .bin file")
     parser.add_argument(
         "--source-beams",
@@ -41,12 +51,15 @@ def handler(args: argparse.Namespace) -> int:
     from dadt_ros.beams import pseudo_low_beam
     from dadt_ros.beams.scanfile import read_scan
     from dadt_ros.data.pointfiles import write_kitti_bin
+    from dadt_ros.sim.profiles import PROFILES
 
     points, _, _ = read_scan(args.file, args.format)
     start = time.perf_counter()
+    elevations = PROFILES[args.match].elevations_deg if args.match else None
     result = pseudo_low_beam(
         points,
         args.beams,
+        source_elevations_deg=elevations,
         num_beams=args.source_beams,
         azimuth_stride=args.azimuth_stride,
         method=args.method,
@@ -64,6 +77,7 @@ def handler(args: argparse.Namespace) -> int:
         "beams_kept": result.beams_kept,
         "kept_beams": [int(b) for b in result.kept_beams],
         "azimuth_stride": args.azimuth_stride,
+        "matched_to": args.match,
         "seconds": round(elapsed, 4),
     }
     if args.json:

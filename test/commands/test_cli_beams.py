@@ -143,3 +143,22 @@ def test_plbg_on_a_real_kitti_frame(
     assert out["beams_found"] == 64
     assert 0.4 <= out["points_kept"] / out["points"] <= 0.6
     assert len(read_kitti_bin(target)) == out["points_kept"]
+
+
+def test_plbg_matched_to_a_source_sensor_on_a_real_kitti_frame(
+    kitti_0005: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from dadt_ros.sim.profiles import PROFILES
+
+    source = kitti_0005 / "training" / "velodyne" / "000042.bin"
+    target = tmp_path / "matched.bin"
+    argv = ["plbg", str(source), "--match", "pandar40", "--out", str(target), "--json"]
+    out = run_json(capsys, argv)
+    assert out["matched_to"] == "pandar40" and out["beams_found"] == 64
+    # The Pandar40's 25 horizon beams 1/3 deg apart and 15 sparse ones: fewer than 40 distinct
+    # HDL-64E beams are nearest, and the HDL-64E's upper block near the horizon is kept whole.
+    assert 28 <= out["beams_kept"] < len(PROFILES["pandar40"].elevations_deg)
+    assert {60, 61, 62, 63} <= set(out["kept_beams"])
+    assert len(read_kitti_bin(target)) == out["points_kept"]
+    with pytest.raises(SystemExit):  # --beams and --match exclude each other
+        main(["plbg", str(source), "--beams", "32", "--match", "pandar40", "--out", str(target)])
