@@ -43,17 +43,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--threads", type=int, help="torch CPU threads")
     parser.add_argument(
-        "--shard",
-        type=shard_arg,
+        "--worker",
+        type=worker_arg,
         metavar="I/N",
-        help="run only every N-th cell starting at I (0-based), so N processes can share OUT; "
-        "figures are drawn by shard 0",
+        help="this is worker I (0-based) of N processes sharing OUT: each takes the next cell "
+        "no other live worker holds; worker 0 draws the figures",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.set_defaults(func=handler)
 
 
-def shard_arg(text: str) -> tuple[int, int]:
+def worker_arg(text: str) -> tuple[int, int]:
     """``I/N`` with 0 <= I < N."""
     try:
         index, count = (int(part) for part in text.split("/"))
@@ -93,7 +93,7 @@ def handler(args: argparse.Namespace) -> int:
         keep_checkpoints=args.keep_checkpoints,
         progress=not args.no_progress,
         command=_rebuild_command(args),
-        shard=args.shard,
+        worker=args.worker,
     )
     print(report)
     return 0

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The full experiment set behind docs/results/full/report.md: two shards side by side, one
+# The full experiment set behind docs/results/full/report.md: two workers side by side, one
 # torch thread each (2 cores). Resumable: rerunning skips every finished cell.
 # Seeds: 0 1 2 for table1 and real; 0 1 for the ablation, continual and semi tables (CPU budget).
 set -euo pipefail
@@ -7,9 +7,9 @@ cd "$(dirname "$0")/../.."
 out=${OUT:-docs/results/full}
 mkdir -p "$out"
 export OMP_NUM_THREADS=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-shard() {
+worker() {
   local i=$1
-  local common=(--out "$out" --threads 1 --no-progress --shard "$i/2")
+  local common=(--out "$out" --threads 1 --no-progress --worker "$i/2")
   .venv/bin/dadt experiment real "${common[@]}"
   .venv/bin/dadt experiment table1 "${common[@]}"
   .venv/bin/dadt experiment ablation --seeds 0 1 "${common[@]}"
@@ -17,7 +17,7 @@ shard() {
   .venv/bin/dadt experiment semi --seeds 0 1 "${common[@]}"
   .venv/bin/dadt experiment figures "${common[@]}"
 }
-shard 0 > "$out/shard0.log" 2>&1 &
-shard 1 > "$out/shard1.log" 2>&1 &
+worker 0 > "$out/worker0.log" 2>&1 &
+worker 1 > "$out/worker1.log" 2>&1 &
 wait
 .venv/bin/dadt experiment report --out "$out"

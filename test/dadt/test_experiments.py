@@ -1,5 +1,6 @@
 import argparse
 import json
+import os
 import re
 from dataclasses import replace
 from pathlib import Path
@@ -322,29 +323,56 @@ def test_bad_names_and_missing_init_are_clear_errors(tmp_path, capsys):
     assert main(["experiment", "report", "--out", str(tmp_path / "empty")]) == 1
 
 
-def test_shards_split_the_cells_and_finish_the_experiment_together(quick_run, tmp_path, monkeypatch):
+def test_workers_share_a_folder_and_finish_the_experiment_together(quick_run, tmp_path, monkeypatch):
+    from dadt_ros.dadt.experiments.claims import Claims
+
     monkeypatch.setenv("DADT_CACHE", str(quick_run["cache"]))
-    out, protocol = tmp_path / "sharded", quick_run["protocol"]
+    out, protocol = tmp_path / "shared", quick_run["protocol"]
     plan = [s.key for s in plan_table1(protocol)]
-    logs: list[str] = []
-    run = dict(progress=False, log=logs.append)
-    _, first = run_experiments(["table1"], out, protocol, quick_run["source"], shard=(0, 2), **run)
-    done = set(CellStore(out).all())
-    assert done == set(plan[0::2]) and first.finetunes == len(plan[0::2])
+    run = dict(progress=False, log=lambda _: None)
+    # Another live worker (this process's parent stands in) holds the first two cells.
+    claims = Claims(out / "claims")
+    for key in plan[:2]:
+        claims.path(key).write_text(f"{os.getppid()}\n")
+    # A claim of a process that is gone is taken over.
+    claims.path(plan[2]).write_text("999999999\n")
+    _, first = run_experiments(["table1"], out, protocol, quick_run["source"], worker=(0, 2), **run)
+    assert set(CellStore(out).all()) == set(plan[2:]) and first.left_to_others == plan[:2]
     status = json.loads((out / "protocols.json").read_text())["table1"]["status"]
-    assert status == "running (1 of 2 shards done)"
-    assert "Status: running (1 of 2 shards done)" in (out / "report.md").read_text()
-    _, second = run_experiments(["table1"], out, protocol, quick_run["source"], shard=(1, 2), **run)
-    assert set(CellStore(out).all()) == set(plan) and second.finetunes == len(plan[1::2])
+    assert status == "running (1 of 2 workers done)"
+    assert "Status: running (1 of 2 workers done)" in (out / "report.md").read_text()
+    assert not claims.path(plan[2]).exists()  # released after the cell
+    for key in plan[:2]:
+        claims.path(key).unlink()  # the other worker died before its cells
+    _, second = run_experiments(["table1"], out, protocol, quick_run["source"], worker=(1, 2), **run)
+    assert set(CellStore(out).all()) == set(plan) and second.finetunes == 2
     assert json.loads((out / "protocols.json").read_text())["table1"]["status"] == "done"
-    with pytest.raises(ValueError, match="shard"):
-        run_experiments(["table1"], out, protocol, quick_run["source"], shard=(2, 2), **run)
+    # Starting again un-marks the worker until it has passed the experiment once more.
+    _, third = run_experiments(["table1"], out, protocol, quick_run["source"], worker=(1, 2), **run)
+    assert third.finetunes == 0
+    assert json.loads((out / "protocols.json").read_text())["table1"]["status"] == "done"
+    with pytest.raises(ValueError, match="worker"):
+        run_experiments(["table1"], out, protocol, quick_run["source"], worker=(2, 2), **run)
 
 
-def test_shard_argument_is_checked(tmp_path, capsys):
-    from dadt_ros.commands.experiment import shard_arg
+def test_claims_are_exclusive_while_held(tmp_path):
+    from dadt_ros.dadt.experiments.claims import Claims
 
-    assert shard_arg("1/3") == (1, 3)
+    claims = Claims(tmp_path)
+    with claims.hold("cell") as first:
+        assert first and claims.path("cell").read_text().strip() == str(os.getpid())
+        with claims.hold("cell") as second:
+            assert not second  # this (live) process holds it
+    assert not claims.path("cell").exists()
+    claims.path("cell").write_text("garbage")  # unreadable owner: treated as gone
+    with claims.hold("cell") as third:
+        assert third
+
+
+def test_worker_argument_is_checked():
+    from dadt_ros.commands.experiment import worker_arg
+
+    assert worker_arg("1/3") == (1, 3)
     for bad in ("3/3", "a/2", "1", "-1/2"):
         with pytest.raises(argparse.ArgumentTypeError):
-            shard_arg(bad)
+            worker_arg(bad)

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from dadt_ros.dadt.experiments.claims import Claims
 from dadt_ros.dadt.experiments.protocol import VAL_FRACTION, Protocol, ProtocolError
 from dadt_ros.dadt.experiments.scoring import evaluate_on, pseudo_label
 from dadt_ros.dadt.experiments.targets import TargetData, load_target, semi_pool
@@ -175,6 +176,7 @@ class CellRunner:
         progress: bool = True,
         command: str = "",
         log: Callable[[str], None] | None = None,
+        claims: Claims | None = None,
     ) -> None:
         from tqdm import tqdm
 
@@ -194,6 +196,8 @@ class CellRunner:
         self.loaded_targets: dict[str, TargetData] = {}
         self._semi_pool: Sequence[LabelledFrame] | None = None
         self.finetunes = 0
+        self.claims = claims  # set: other workers share the store; skip cells they hold
+        self.left_to_others: list[str] = []
 
     # -- data --------------------------------------------------------------------------------
 
@@ -252,7 +256,14 @@ class CellRunner:
         bar = tqdm(plan, unit="cell", desc="cells", disable=not self.progress)
         for spec in bar:
             bar.set_postfix_str(spec.key[-40:])
-            results[spec.key] = self.ensure(spec)
+            if self.claims is None:
+                results[spec.key] = self.ensure(spec)
+                continue
+            with self.claims.hold(spec.key) as held:
+                if held:
+                    results[spec.key] = self.ensure(spec)
+                else:
+                    self.left_to_others.append(spec.key)
         bar.close()
         return results
 

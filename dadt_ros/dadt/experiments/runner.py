@@ -1,9 +1,10 @@
 """Run experiments by name into ``DIR`` and (re)write ``DIR/report.md`` and ``DIR/results.json``.
 
 ``DIR/protocols.json`` records the protocol each experiment last ran with, so the report (and
-``dadt experiment report``) rebuilds every table from the stored cells alone. Several processes
-may share ``DIR``, each running one shard (every N-th cell) of the same experiments: cells are
-written atomically and ``protocols.json`` is updated under a file lock.
+``dadt experiment report``) rebuilds every table from the stored cells alone. Several worker
+processes may share ``DIR``: each takes the next cell no other worker has claimed
+(:mod:`~dadt_ros.dadt.experiments.claims`); cells are written atomically and ``protocols.json``
+is updated under a file lock.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from dadt_ros.dadt.experiments.cells import CellRunner, CellStore, atomic_write_json
+from dadt_ros.dadt.experiments.claims import Claims
 from dadt_ros.dadt.experiments.figure_run import FIGURES_FILE, make_figures, section_figures
 from dadt_ros.dadt.experiments.protocol import REAL_BLOCK, SOURCE_BEAMS, VAL_FRACTION, Protocol
 from dadt_ros.dadt.experiments.report import render
@@ -73,17 +75,17 @@ def run_experiments(
     progress: bool = True,
     command: str = "",
     log: Callable[[str], None] | None = None,
-    shard: tuple[int, int] | None = None,
+    worker: tuple[int, int] | None = None,
 ) -> tuple[Path, CellRunner]:
     """Run ``names`` (``all`` = every experiment, in :data:`ORDER`); returns the report path and
-    the runner (its ``finetunes`` counts the finetunes this call ran). ``shard=(i, n)`` runs
-    only cells ``i, i + n, ...`` of each plan (and no figures unless ``i == 0`` and the figures
-    experiment is asked for), so ``n`` processes can share one ``out_dir``."""
+    the runner (its ``finetunes`` counts the finetunes this call ran). ``worker=(i, n)``: this is
+    worker ``i`` of ``n`` sharing ``out_dir``; it skips cells another live worker holds, an
+    experiment is "done" once all ``n`` have passed it, and only worker 0 draws figures."""
     unknown = [n for n in names if n not in NAMES]
     if unknown or not names:
         raise ValueError(f"unknown experiment(s) {unknown}; choose from {list(NAMES)}")
-    if shard is not None and not (shard[1] >= 1 and 0 <= shard[0] < shard[1]):
-        raise ValueError(f"shard must be (i, n) with 0 <= i < n, got {shard}")
+    if worker is not None and not (worker[1] >= 1 and 0 <= worker[0] < worker[1]):
+        raise ValueError(f"worker must be (i, n) with 0 <= i < n, got {worker}")
     selected = ORDER if "all" in names else tuple(n for n in ORDER if n in names)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -97,24 +99,21 @@ def run_experiments(
         progress=progress,
         command=command,
         log=log,
+        claims=Claims(out_dir / "claims") if worker else None,
     )
-    index, count = shard or (0, 1)
+    index, count = worker or (0, 1)
     for name in selected:
-        _mark(out_dir, name, protocol, None, count)
+        _mark(out_dir, name, protocol, index, count, finished=False)
         try:
-            plan = EXPERIMENTS[name].plan(protocol)
-            runner.run(plan[index::count])
+            runner.run(EXPERIMENTS[name].plan(protocol))
             if name == "figures" and index == 0:
-                # Figure models come from other shards' cells: wait for them by computing any
-                # missing one here (a finished cell is only read).
-                runner.run(plan)
                 make_figures(runner, protocol, out_dir, force)
-            _mark(out_dir, name, protocol, index, count)
+            _mark(out_dir, name, protocol, index, count, finished=True)
         except FileNotFoundError as error:
             if name != "real" or len(selected) == 1:
                 raise
             runner.log(f"{name}: skipped ({error})")
-            _mark(out_dir, name, protocol, index, count, f"skipped: {error}")
+            _mark(out_dir, name, protocol, index, count, True, f"skipped: {error}")
         with _locked(out_dir):
             _save_targets(out_dir, runner)
             write_report(out_dir)  # after every experiment, so a long run shows its progress
@@ -139,27 +138,28 @@ def _mark(
     out_dir: Path,
     name: str,
     protocol: Protocol,
-    finished_shard: int | None,
-    shards: int,
+    worker: int,
+    workers: int,
+    finished: bool,
     skipped: str | None = None,
 ) -> None:
-    """Record in ``protocols.json`` that ``name`` runs with ``protocol`` (``finished_shard``
-    None: starting) or that one shard of it finished; "done" once every shard has."""
+    """Record in ``protocols.json`` that ``worker`` starts ``name`` with ``protocol`` or has
+    finished it; "done" once every worker has."""
     with _locked(out_dir):
         protocols = _load_json(out_dir / PROTOCOLS_FILE)
         wanted = json.loads(json.dumps(protocol.to_json()))
         entry = protocols.get(name)
-        if entry is None or entry.get("protocol") != wanted or entry.get("shards") != shards:
-            entry = {"protocol": wanted, "status": "running", "shards": shards, "shards_done": []}
-        if finished_shard is not None:
-            entry["shards_done"] = sorted({*entry.get("shards_done", []), finished_shard})
-        done = len(entry["shards_done"])
+        if entry is None or entry.get("protocol") != wanted or entry.get("workers") != workers:
+            entry = {"protocol": wanted, "status": "running", "workers": workers, "workers_done": []}
+        others = {w for w in entry.get("workers_done", []) if w != worker}
+        entry["workers_done"] = sorted(others | {worker} if finished else others)
+        done = len(entry["workers_done"])
         if skipped:
             entry["status"] = skipped
-        elif done == shards:
+        elif done == workers:
             entry["status"] = "done"
         else:
-            entry["status"] = "running" + (f" ({done} of {shards} shards done)" if done else "")
+            entry["status"] = "running" + (f" ({done} of {workers} workers done)" if done else "")
         protocols[name] = entry
         atomic_write_json(out_dir / PROTOCOLS_FILE, protocols)
 
