@@ -94,7 +94,11 @@ def test_quick_run_writes_every_experiments_cells(quick_run):
     assert experiments == {"table1", "real", "ablation", "continual", "semi"}
     table1 = [s.key for s in plan_table1(quick_run["protocol"])]
     assert set(table1) <= set(cells)
-    cell = cells[table1[0]]
+    # the source model as it is, once per target: the direct-transfer rows
+    direct = cells["table1__sim_kitti__direct_source__n0__s0"]
+    assert direct["finetune"] is None and direct["eval"]["sim_kitti"]["summary"]
+    assert "real__real_kitti__direct_source__n0__s0" in cells
+    cell = cells[next(k for k in table1 if "direct" not in k)]
     assert cell["eval"]["sim_kitti"]["summary"]["kitti_3d_mod_map"] is not None
     assert cell["finetune"]["steps"] >= 1 and cell["finetune"]["s_per_step"] > 0
     assert cell["command"].startswith("dadt experiment all --out")
@@ -202,7 +206,9 @@ def _cell(spec, value, method_seconds):
             }
             for t in spec.eval_targets
         },
-        "finetune": {"s_per_step": method_seconds, "frames_per_s": 4.0, "plbg_seconds": 0.5},
+        "finetune": {"s_per_step": method_seconds, "frames_per_s": 4.0, "plbg_seconds": 0.5}
+        if spec.method
+        else None,
         "reused_from": None,
         "wall_seconds": 60.0,
         "command": "dadt experiment table1 --out R",
@@ -226,6 +232,7 @@ def test_report_from_hand_made_cells(tmp_path):
     entry = {"protocol": protocol.to_json(), "status": "done"}
     (tmp_path / "protocols.json").write_text(json.dumps({"table1": entry}))
     report = write_report(tmp_path).read_text()
+    assert "Direct transfer on sim_kitti (the source model, no finetuning): " in report
     assert "| 32 | 12.00 ± 2.00 | 18.00 ± 2.00 | +6.00 | yes (std 2.00) | 3/3 |" in report
     assert "| 64 | 12.00 ± 2.00 | 11.00 ± 2.00 | -1.00 | no (std 2.00) | 0/3 |" in report
     assert "does **not** beat the baseline at 64 frames, 96 frames, 128 frames" in report
@@ -329,20 +336,22 @@ def test_workers_share_a_folder_and_finish_the_experiment_together(quick_run, tm
     monkeypatch.setenv("DADT_CACHE", str(quick_run["cache"]))
     out, protocol = tmp_path / "shared", quick_run["protocol"]
     plan = [s.key for s in plan_table1(protocol)]
+    held = [k for k in plan if "direct" not in k][:3]
     run = dict(progress=False, log=lambda _: None)
-    # Another live worker (this process's parent stands in) holds the first two cells.
+    # Another live worker (this process's parent stands in) holds two finetuning cells.
     claims = Claims(out / "claims")
-    for key in plan[:2]:
+    for key in held[:2]:
         claims.path(key).write_text(f"{os.getppid()}\n")
     # A claim of a process that is gone is taken over.
-    claims.path(plan[2]).write_text("999999999\n")
+    claims.path(held[2]).write_text("999999999\n")
     _, first = run_experiments(["table1"], out, protocol, quick_run["source"], worker=(0, 2), **run)
-    assert set(CellStore(out).all()) == set(plan[2:]) and first.left_to_others == plan[:2]
+    assert set(CellStore(out).all()) == set(plan) - set(held[:2])
+    assert first.left_to_others == held[:2]
     status = json.loads((out / "protocols.json").read_text())["table1"]["status"]
     assert status == "running (1 of 2 workers done)"
     assert "Status: running (1 of 2 workers done)" in (out / "report.md").read_text()
-    assert not claims.path(plan[2]).exists()  # released after the cell
-    for key in plan[:2]:
+    assert not claims.path(held[2]).exists()  # released after the cell
+    for key in held[:2]:
         claims.path(key).unlink()  # the other worker died before its cells
     _, second = run_experiments(["table1"], out, protocol, quick_run["source"], worker=(1, 2), **run)
     assert set(CellStore(out).all()) == set(plan) and second.finetunes == 2

@@ -34,9 +34,15 @@ def figure_models(protocol: Protocol) -> dict[str, CellSpec]:
     return out
 
 
+def direct_spec(protocol: Protocol, experiment: str, target: str) -> CellSpec:
+    """The source model scored on ``target`` as it is (no finetuning): the direct-transfer row."""
+    seed = protocol.seeds[0]
+    return CellSpec(experiment, target, "direct_source", 0, seed, None, (target,), label="direct")
+
+
 def plan_table1(protocol: Protocol) -> list[CellSpec]:
     kept = {s.key for s in figure_models(protocol).values()}
-    specs = []
+    specs = [direct_spec(protocol, "table1", name) for name in table1_targets(protocol)]
     for name in table1_targets(protocol):
         for frames in protocol.target(name).frame_counts:
             for seed in protocol.seeds:
@@ -48,7 +54,7 @@ def plan_table1(protocol: Protocol) -> list[CellSpec]:
 
 def plan_real(protocol: Protocol) -> list[CellSpec]:
     name = next(t.name for t in protocol.targets if t.kind == "real")
-    return [
+    return [direct_spec(protocol, "real", name)] + [
         variant_spec("real", name, variant, frames, seed, label=variant)
         for frames in protocol.target(name).frame_counts
         for seed in protocol.seeds

@@ -197,7 +197,11 @@ def protocol_rows(protocol: Protocol) -> list[tuple[str, str]]:
             f"{p.validations}, on {VAL_FRACTION:.0%} of the frames",
         ),
         ("evaluation in camera 2's view", str(p.eval_in_camera_view)),
-        ("source beams (PLBG target)", str(SOURCE_BEAMS)),
+        (
+            "PLBG (teacher's cloud)",
+            "the target beams nearest the source sensor's elevations (its profile, from the "
+            f"checkpoint); the ablation's even rule keeps {SOURCE_BEAMS} evenly spaced beams",
+        ),
     ]
     for t in p.targets:
         if t.kind == "sim":
@@ -240,7 +244,9 @@ def protocol_rows(protocol: Protocol) -> list[tuple[str, str]]:
 
 
 def _preface(cells: dict[str, dict], protocols: dict[str, Any]) -> list[str]:
-    sources = sorted({(c["source"]["path"], c["source"]["sha256"][:12]) for c in cells.values()})
+    sources = sorted(
+        {(_shown_path(c["source"]["path"]), c["source"]["sha256"][:12]) for c in cells.values()}
+    )
     lines = [
         "Reproduction of the experiments of *Domain Adaptive Distill-Tuning* (DADT) with this "
         "project's models and simulated/real targets; see docs/results/README.md for how it is "
@@ -258,6 +264,14 @@ def _preface(cells: dict[str, dict], protocols: dict[str, Any]) -> list[str]:
     for name, status in skipped.items():
         lines += ["", f"`{name}`: {status}"]
     return lines
+
+
+def _shown_path(path: str) -> str:
+    """``path`` relative to the working directory when it lies below it (reports are committed)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return path
 
 
 def write_report(out_dir: str | Path) -> Path:

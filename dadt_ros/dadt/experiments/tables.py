@@ -214,6 +214,17 @@ def _sweep(
         ]
         section.table(f"{name}: per class", head3, per_class)
     section.add(honesty("DADT", gaps))
+    direct = [s for s in specs if s.target == name and s.variant == "direct_source"]
+    if direct:
+        values = {
+            m: aggregate(by_seed(direct, cells, name, m).values())
+            for m in (metrics.primary, *metrics.secondary)
+        }
+        shown = "; ".join(f"{METRIC_NAMES[m]} {v.text()}" for m, v in values.items())
+        section.add(f"Direct transfer on {name} (the source model, no finetuning): {shown}.")
+        data_direct = {m: stat_json(v) for m, v in values.items()}
+    else:
+        data_direct = None
     series = {
         label: {
             f: [
@@ -236,7 +247,7 @@ def _sweep(
             section.add(f"![AP vs frames on {name}]({path.name})")
         except FigureError as error:
             section.add(f"(no AP-vs-frames plot: {error})")
-    section.data[name] = data
+    section.data[name] = {**data, "direct": data_direct}
 
 
 def section_table1(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) -> Section:
