@@ -76,9 +76,9 @@ class Protocol:
     targets: tuple[Target, ...]
     quick: bool = False
     seeds: tuple[int, ...] = (0, 1, 2)
-    steps: int = 80
+    steps: int = 200
     batch_size: int = 4
-    validations: int = 3
+    validations: int = 4
     #: Every evaluation (and the source-model rows) scores inside camera 2's view: the models
     #: crop the front (second_small: x 0..51.2 m), and simulated roots label all around the car.
     eval_in_camera_view: bool = True
@@ -166,10 +166,11 @@ SIM_CLASSES = ("Car", "Pedestrian", "Cyclist")
 
 
 def full_protocol(
-    seeds: tuple[int, ...] = (0, 1, 2), steps: int = 80, batch_size: int = 4
+    seeds: tuple[int, ...] = (0, 1, 2), steps: int = 200, batch_size: int = 4
 ) -> Protocol:
-    """The paper's experiments at this project's scale (see docs/results/README.md). 80 steps
-    of batch 4 per run make the whole set about two hours on two cores (two shards)."""
+    """The paper's experiments at this project's scale (see docs/results/README.md). 200 steps
+    of batch 4 per run: with 80 the new heads are still far from trained and every finetuned
+    model scored below the source model (sim_kitti 32 frames: 17 vs 58 mean 3D AP)."""
     return Protocol(
         targets=(
             Target(
