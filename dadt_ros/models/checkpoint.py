@@ -24,7 +24,13 @@ _PLAIN = (str, int, float, bool, type(None))
 
 
 class CheckpointError(ValueError):
-    """A checkpoint that cannot be read, fails verification, or does not fit its architecture."""
+    """A checkpoint that cannot be read, fails verification, or does not fit its architecture.
+    ``reason`` is a short key saying which check failed (``unreadable``, ``weights_sha256``,
+    ``non_finite_weights``, or ``malformed`` for the rest), so refusals can be counted."""
+
+    def __init__(self, message: str, reason: str = "malformed") -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -116,7 +122,8 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         raise
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError) as exc:
         raise CheckpointError(
-            f"{path}: not a readable weights-only checkpoint (refused to unpickle): {exc}"
+            f"{path}: not a readable weights-only checkpoint (refused to unpickle): {exc}",
+            reason="unreadable",
         ) from exc
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a {FORMAT} file")
@@ -130,11 +137,14 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     if sha != payload["weights_sha256"]:
         raise CheckpointError(
             f"{path}: weights sha256 {sha[:12]}... does not match the recorded "
-            f"{str(payload['weights_sha256'])[:12]}... (file altered or corrupt)"
+            f"{str(payload['weights_sha256'])[:12]}... (file altered or corrupt)",
+            reason="weights_sha256",
         )
     bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
     if bad:
-        raise CheckpointError(f"{path}: non-finite weights in {', '.join(bad[:5])}")
+        raise CheckpointError(
+            f"{path}: non-finite weights in {', '.join(bad[:5])}", reason="non_finite_weights"
+        )
     return payload
 
 

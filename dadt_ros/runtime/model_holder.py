@@ -46,21 +46,11 @@ ARCHITECTURE_KEYS: tuple[str, ...] = (
     "bev_encoder",
 )
 
-# read_checkpoint reports every problem as a CheckpointError; these fragments of its messages
-# say which check failed, so refusals can be counted by reason.
-_READ_REASONS: tuple[tuple[str, str], ...] = (
-    ("refused to unpickle", "unreadable"),
-    ("does not match the recorded", "weights_sha256"),
-    ("non-finite weights", "non_finite_weights"),
-)
-
-
 class UpdateRefused(CheckpointError):
     """A model update that failed validation; ``reason`` is a short key for counting."""
 
     def __init__(self, reason: str, message: str) -> None:
-        super().__init__(" ".join(message.split()))  # one log line, even for torch's essays
-        self.reason = reason
+        super().__init__(" ".join(message.split()), reason)  # one log line, even for torch's essays
 
 
 @dataclass(frozen=True)
@@ -279,9 +269,7 @@ class ModelHolder:
                 file.write(data)
             return read_checkpoint(name)
         except CheckpointError as exc:
-            message = str(exc).replace(name, "model update")
-            reason = next((r for marker, r in _READ_REASONS if marker in message), "malformed")
-            raise UpdateRefused(reason, message) from exc
+            raise UpdateRefused(exc.reason, str(exc).replace(name, "model update")) from exc
         except Exception as exc:  # untrusted bytes: any failure to parse is a refusal
             raise UpdateRefused(
                 "unreadable", f"model update is not a readable checkpoint: {exc}"

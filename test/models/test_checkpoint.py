@@ -49,8 +49,9 @@ def test_tampered_weights_fail_the_sha256(tmp_path):
     key = next(k for k, v in payload["state_dict"].items() if v.is_floating_point())
     payload["state_dict"][key] += 0.01
     torch.save(payload, tmp_path / "b.pt")
-    with pytest.raises(CheckpointError, match="sha256 .* does not match"):
+    with pytest.raises(CheckpointError, match="sha256 .* does not match") as caught:
         load_checkpoint(tmp_path / "b.pt")
+    assert caught.value.reason == "weights_sha256"
 
 
 def test_non_finite_weights_are_refused(tmp_path):
@@ -58,8 +59,9 @@ def test_non_finite_weights_are_refused(tmp_path):
     with torch.no_grad():
         next(model.parameters())[0].fill_(float("nan"))
     _save(tmp_path / "nan.pt", model=model)
-    with pytest.raises(CheckpointError, match="non-finite weights"):
+    with pytest.raises(CheckpointError, match="non-finite weights") as caught:
         load_checkpoint(tmp_path / "nan.pt")
+    assert caught.value.reason == "non_finite_weights"
 
 
 def test_architecture_mismatch_is_refused(tmp_path):
@@ -75,8 +77,9 @@ def test_architecture_mismatch_is_refused(tmp_path):
 
     payload["weights_sha256"] = weights_sha256(payload["state_dict"])
     torch.save(payload, tmp_path / "c.pt")
-    with pytest.raises(CheckpointError, match="missing 1 .*dense_head.shared.0.weight"):
+    with pytest.raises(CheckpointError, match="missing 1 .*dense_head.shared.0.weight") as caught:
         load_checkpoint(tmp_path / "c.pt")
+    assert caught.value.reason == "malformed"
 
 
 class _Exploit:
@@ -96,8 +99,9 @@ def test_malicious_pickle_is_refused_without_running_code(tmp_path):
     payload["extra"] = {"hook": _Exploit(str(marker))}
     torch.save(payload, tmp_path / "evil.pt")
     assert zipfile.is_zipfile(tmp_path / "evil.pt")
-    with pytest.raises(CheckpointError, match="refused to unpickle"):
+    with pytest.raises(CheckpointError, match="refused to unpickle") as caught:
         load_checkpoint(tmp_path / "evil.pt")
+    assert caught.value.reason == "unreadable"
     assert not marker.exists()
     # Sanity check that the payload really is armed: a full unpickle runs it.
     torch.load(tmp_path / "evil.pt", weights_only=False)
