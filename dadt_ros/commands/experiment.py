@@ -6,7 +6,7 @@ import argparse
 import shlex
 from pathlib import Path
 
-EXPERIMENT_NAMES = ("table1", "real", "ablation", "continual", "semi", "figures", "all")
+EXPERIMENT_NAMES = ("table1", "real", "ablation", "lambdas", "continual", "semi", "figures", "all")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -15,9 +15,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="reproduce the paper's experiments (vanilla vs DADT) into a report with plots",
         description=(
             "Run one experiment of the DADT paper (table1: AP vs frames on simulated KITTI/Waymo "
-            "targets; real: real KITTI 0005; ablation; continual; semi; figures; or all) as "
-            "cells (target, method, frames, seed): each finetunes the source model and scores "
-            "it on held-out frames, written to OUT/cells/ as it finishes. A second run skips "
+            "targets; real: real KITTI 0005; ablation; lambdas: smaller regulariser weights; "
+            "continual; semi; figures; or all) as cells (target, method, frames, seed): each "
+            "finetunes the source model and scores it on held-out frames, written to OUT/cells/ as it finishes. A second run skips "
             "finished cells. OUT/report.md, OUT/results.json and PNGs are rewritten after every "
             "experiment; 'report' only rebuilds them. See docs/results/README.md."
         ),

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The full experiment set behind docs/results/full/report.md: two workers side by side, one
 # torch thread each (2 cores). Resumable: rerunning skips every finished cell.
-# Seeds: 0 1 2 for table1 and real; 0 1 for the ablation, continual and semi tables (CPU budget).
+# Seeds: 0 1 2 for table1 and real; 0 1 for the lambda, ablation, continual and semi tables
+# (CPU budget).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=${OUT:-docs/results/full}
@@ -13,6 +14,7 @@ worker() {
   .venv/bin/dadt experiment real "${common[@]}"
   .venv/bin/dadt experiment table1 "${common[@]}"
   .venv/bin/dadt experiment figures "${common[@]}"  # table1's seed-0 models
+  .venv/bin/dadt experiment lambdas --seeds 0 1 "${common[@]}"
   .venv/bin/dadt experiment ablation --seeds 0 1 "${common[@]}"
   .venv/bin/dadt experiment continual --seeds 0 1 "${common[@]}"
   .venv/bin/dadt experiment semi --seeds 0 1 "${common[@]}"

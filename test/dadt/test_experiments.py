@@ -45,6 +45,7 @@ def small_protocol(real_root: Path) -> Protocol:
         quick,
         targets=targets,
         ablation_frames=2,
+        lambda_frames=2,
         continual_frames=2,
         semi_pool_frames=3,
         semi_labelled=2,
@@ -91,7 +92,12 @@ def quick_run(tmp_path_factory):
 def test_quick_run_writes_every_experiments_cells(quick_run):
     cells = CellStore(quick_run["out"]).all()
     experiments = {c["experiment"] for c in cells.values()}
-    assert experiments == {"table1", "real", "ablation", "continual", "semi"}
+    assert experiments == {"table1", "real", "ablation", "lambdas", "continual", "semi"}
+    # the lambda rows finetune with the smaller weights; lambda 1 is table1's cell, copied
+    small = cells["lambdas__sim_kitti__dadt_lambda_0.1__n2__s0"]
+    assert small["spec"]["lambda_o"] == small["spec"]["lambda_c"] == 0.1
+    assert small["finetune"]["steps"] >= 1 and small["reused_from"] is None
+    assert cells["lambdas__sim_kitti__dadt__n2__s0"]["reused_from"] == "table1__sim_kitti__dadt__n2__s0"
     table1 = [s.key for s in plan_table1(quick_run["protocol"])]
     assert set(table1) <= set(cells)
     # the source model as it is, once per target: the direct-transfer rows
@@ -143,7 +149,8 @@ def test_second_run_trains_nothing(quick_run, monkeypatch):
 def test_report_has_the_tables_and_links_existing_pngs(quick_run):
     out = quick_run["out"]
     report = (out / "report.md").read_text()
-    for title in ("Table I/II", "Real KITTI 0005", "Table III", "Table IV", "Table V", "Figures"):
+    titles = ("Table I/II", "Real KITTI 0005", "Table III", "Regulariser weight", "Table IV")
+    for title in (*titles, "Table V", "Figures"):
         assert f"## {title}" in report
     assert "gap (DADT - vanilla)" in report and "Teacher's added cost" in report
     assert "dadt experiment all --out" in report and "Quick mode" in report
@@ -156,6 +163,7 @@ def test_report_has_the_tables_and_links_existing_pngs(quick_run):
         "table1",
         "real",
         "ablation",
+        "lambdas",
         "continual",
         "semi",
         "figures",

@@ -35,6 +35,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "dadt": {"method": "dadt"},
     "no_plbg": {"method": "dadt", "plbg": False},
     "even_plbg": {"method": "dadt", "plbg_select": "even"},
+    "dadt_lambda_0.3": {"method": "dadt", "lambda_o": 0.3, "lambda_c": 0.3},
+    "dadt_lambda_0.1": {"method": "dadt", "lambda_o": 0.1, "lambda_c": 0.1},
     "no_lo": {"method": "dadt", "use_lo": False},
     "no_lc": {"method": "dadt", "use_lc": False},
 }
@@ -58,6 +60,8 @@ class CellSpec:
     plbg_select: str = "match"
     use_lo: bool = True
     use_lc: bool = True
+    lambda_o: float = 1.0
+    lambda_c: float = 1.0
     ema_decay: float | None = None
     new_head: bool = True
     init: str = "source"
@@ -224,6 +228,9 @@ class CellRunner:
         fields = asdict(spec)
         for key in ("experiment", "label", "keep_checkpoint"):
             fields.pop(key)
+        for key in ("lambda_o", "lambda_c"):  # added later: at their default, hashes stay
+            if fields[key] == 1.0:
+                fields.pop(key)
         names = {spec.target, *spec.eval_targets}
         decided_by = {
             "spec": fields,
@@ -339,6 +346,8 @@ class CellRunner:
             plbg_select=spec.plbg_select,
             use_lo=spec.use_lo,
             use_lc=spec.use_lc,
+            lambda_o=spec.lambda_o,
+            lambda_c=spec.lambda_c,
             source_beams=target.source_beams,
             steps=self.protocol.steps,
             batch_size=self.protocol.batch_size,

@@ -81,6 +81,24 @@ def plan_ablation(protocol: Protocol) -> list[CellSpec]:
     ]
 
 
+LAMBDA_ROWS = (  # variant, label, lambda_o = lambda_c
+    ("vanilla", "vanilla", 0.0),
+    ("dadt", "DADT, lambda 1 (paper)", 1.0),
+    ("dadt_lambda_0.3", "DADT, lambda 0.3", 0.3),
+    ("dadt_lambda_0.1", "DADT, lambda 0.1", 0.1),
+)
+
+
+def plan_lambdas(protocol: Protocol) -> list[CellSpec]:
+    """DADT with smaller lambda_o = lambda_c: do the regularisers outweigh L_det here?"""
+    target, frames = protocol.lambda_target, protocol.lambda_frames
+    return [
+        variant_spec("lambdas", target, variant, frames, seed, label=label)
+        for seed in protocol.seeds
+        for variant, label, _ in LAMBDA_ROWS
+    ]
+
+
 def continual_specs(protocol: Protocol) -> dict[str, list[CellSpec]]:
     """Rows of the continual table, each a list over seeds (dependencies come first)."""
     a, b, frames = protocol.continual_a, protocol.continual_b, protocol.continual_frames

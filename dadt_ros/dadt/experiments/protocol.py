@@ -84,6 +84,8 @@ class Protocol:
     eval_in_camera_view: bool = True
     ablation_target: str = "sim_waymo"
     ablation_frames: int = 96
+    lambda_target: str = "sim_kitti"
+    lambda_frames: int = 64
     continual_a: str = "sim_waymo"
     continual_b: str = "sim_kitti"
     continual_frames: int = 96
@@ -110,7 +112,7 @@ class Protocol:
         names = [t.name for t in self.targets]
         if len(set(names)) != len(names):
             raise ProtocolError(f"target names repeat: {names}")
-        for role in ("ablation_target", "continual_a", "continual_b", "semi_target"):
+        for role in ("ablation_target", "lambda_target", "continual_a", "continual_b", "semi_target"):
             if getattr(self, role) not in names:
                 raise ProtocolError(f"{role}={getattr(self, role)!r} is not a target {names}")
         for role in ("umap_target", "context_target"):
@@ -118,12 +120,13 @@ class Protocol:
                 raise ProtocolError(f"{role}={getattr(self, role)!r} is not a target {names}")
         if not 2 <= self.semi_labelled < self.semi_pool_frames:
             raise ProtocolError("semi: need 2 <= labelled frames < pool frames")
-        needs = {
-            self.ablation_target: self.ablation_frames,
-            self.continual_a: self.continual_frames,
-            self.continual_b: self.continual_frames,
-        }
-        for name, count in needs.items():
+        needs = (  # a list: two roles may share a target
+            (self.lambda_target, self.lambda_frames),
+            (self.ablation_target, self.ablation_frames),
+            (self.continual_a, self.continual_frames),
+            (self.continual_b, self.continual_frames),
+        )
+        for name, count in needs:
             target = self.target(name)
             if target.kind == "sim" and count > target.pool_frames:
                 raise ProtocolError(f"{name}: {count} frames asked of a {target.pool_frames} pool")
@@ -231,6 +234,7 @@ def quick_protocol(seeds: tuple[int, ...] = (0,), steps: int = 3, batch_size: in
         quick=True,
         validations=1,
         ablation_frames=8,
+        lambda_frames=8,
         continual_frames=8,
         semi_pool_frames=12,
         semi_labelled=4,

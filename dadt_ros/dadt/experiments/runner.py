@@ -23,7 +23,7 @@ from dadt_ros.dadt.experiments.protocol import REAL_BLOCK, SOURCE_BEAMS, VAL_FRA
 from dadt_ros.dadt.experiments.report import render
 from dadt_ros.dadt.experiments.tables import EXPERIMENTS
 
-ORDER = ("table1", "real", "ablation", "continual", "semi", "figures")
+ORDER = ("table1", "real", "ablation", "lambdas", "continual", "semi", "figures")
 NAMES = (*ORDER, "all")
 PROTOCOLS_FILE = "protocols.json"
 TARGETS_FILE = "targets.json"
@@ -224,6 +224,7 @@ def protocol_rows(protocol: Protocol) -> list[tuple[str, str]]:
         )
     rows += [
         ("ablation", f"{p.ablation_target}, {p.ablation_frames} frames"),
+        ("lambdas", f"{p.lambda_target}, {p.lambda_frames} frames, lambda 1 / 0.3 / 0.1"),
         (
             "continual",
             f"A {p.continual_a} -> B {p.continual_b}, {p.continual_frames} frames, "

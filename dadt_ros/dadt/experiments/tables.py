@@ -4,6 +4,8 @@
   (paper Tables I, II).
 * ``real``: the same on real KITTI 0005, Car only, with the devkit's ceiling.
 * ``ablation``: PLBG, L_o and L_c switched off one at a time at 96 frames (Table III).
+* ``lambdas``: DADT with lambda_o = lambda_c below the paper's 1 (not in the paper: it tests
+  whether the regularisers outweigh L_det at this project's feature scale and budget).
 * ``continual``: A = sim_waymo with EMA, then B = sim_kitti (Table IV).
 * ``semi``: 3 % labels plus ST3D-style pseudo labels (Table V).
 * ``figures``: the models behind Figs. 1, 3-5 (the plots are made by :mod:`.figure_run`).
@@ -20,11 +22,13 @@ from dadt_ros.dadt.experiments.cells import CellSpec
 from dadt_ros.dadt.experiments.plans import (
     ABLATION_ROWS,
     CONTINUAL_ROWS,
+    LAMBDA_ROWS,
     SEMI_ROWS,
     continual_specs,
     plan_ablation,
     plan_continual,
     plan_figures,
+    plan_lambdas,
     plan_real,
     plan_semi,
     plan_table1,
@@ -358,6 +362,56 @@ def section_ablation(protocol: Protocol, cells: Cells, out_dir: Path, info: dict
     return section
 
 
+def section_lambdas(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) -> Section:
+    section = Section("lambdas", "Regulariser weight: DADT with lambda_o = lambda_c < 1")
+    specs = plan_lambdas(protocol)
+    section.cells = present(specs, cells)
+    name, target = protocol.lambda_target, protocol.target(protocol.lambda_target)
+    metrics = target_metrics(target)
+    section.add(
+        f"{name}, {protocol.lambda_frames} frames, {METRIC_NAMES[metrics.primary]}; the "
+        "lambda-1 and vanilla rows are table1's cells. Not an experiment of the paper, which "
+        "sets both lambdas to 1 by a grid search on its own features: L_o is an unnormalised "
+        "L2 distance, so its size follows the BEV features' scale."
+    )
+    groups = {v: [s for s in specs if s.variant == v] for v, *_ in LAMBDA_ROWS}
+    rows, gaps = [], {}
+    for variant, label, _ in LAMBDA_ROWS:
+        members = groups[variant]
+        per_class = [
+            stat_text(members, cells, name, f"{metrics.per_class[0]}/{c}")
+            for c in target.classes
+            if metrics.per_class
+        ]
+        vs_vanilla = gap_cells(groups["vanilla"], members, cells, name, metrics.primary)
+        if variant != "vanilla":
+            gaps[label] = vs_vanilla
+        rows.append(
+            [
+                label,
+                *per_class,
+                stat_text(members, cells, name, metrics.primary),
+                f"{vs_vanilla.text()} ({vs_vanilla.verdict()})" if variant != "vanilla" else "-",
+            ]
+        )
+        section.data[variant] = {
+            "stat": stat_json(aggregate(by_seed(members, cells, name, metrics.primary).values())),
+            "vs_vanilla": gap_stats(
+                by_seed(groups["vanilla"], cells, name, metrics.primary),
+                by_seed(members, cells, name, metrics.primary),
+            ),
+        }
+    header = [
+        "row",
+        *[f"{metrics.per_class[0]} {c}" for c in target.classes if metrics.per_class],
+        "mean",
+        "vs vanilla (> std?)",
+    ]
+    section.table("DADT by regulariser weight, mean ± std over seeds", header, rows)
+    section.add(honesty("Each DADT row", gaps))
+    return section
+
+
 def section_continual(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) -> Section:
     section = Section("continual", "Table IV: continual finetuning A -> B")
     rows_specs = continual_specs(protocol)
@@ -495,6 +549,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "table1": Experiment("table1", plan_table1, section_table1),
     "real": Experiment("real", plan_real, section_real),
     "ablation": Experiment("ablation", plan_ablation, section_ablation),
+    "lambdas": Experiment("lambdas", plan_lambdas, section_lambdas),
     "continual": Experiment("continual", plan_continual, section_continual),
     "semi": Experiment("semi", plan_semi, section_semi),
     "figures": Experiment("figures", plan_figures, None),
