@@ -31,6 +31,9 @@
     method: dadt
     source_beams: 40
     plbg: true
+    # match: the teacher keeps the target beams nearest the source sensor's elevations;
+    # even: source_beams evenly spaced (the paper); auto: match for a known sensor profile.
+    plbg_select: auto
     steps: 200
     batch_size: 4
     lr: 0.002

@@ -32,10 +32,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-lc", action="store_true", help="ablation: no context similarity loss")
     parser.add_argument(
         "--plbg-select",
-        choices=["match", "even"],
-        default="match",
-        help="PLBG beams: match keeps the target beams nearest the source sensor's elevations "
-        "(default); even keeps --source-beams evenly spaced beams (the paper's rule)",
+        choices=["auto", "match", "even"],
+        default="auto",
+        help="PLBG beams: match keeps the target beams nearest the source sensor's elevations; "
+        "even keeps --source-beams evenly spaced beams (the paper's rule); auto (default): "
+        "match when the source sensor is a known profile, else even",
     )
     parser.add_argument(
         "--source-sensor",

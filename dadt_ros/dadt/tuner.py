@@ -30,9 +30,10 @@ from dadt_ros.train.dataset import AugmentConfig
 
 METHODS = ("vanilla", "dadt")
 #: PLBG beam selections: ``match`` keeps the target beams nearest the source sensor's elevation
-#: table (this project's default, see :mod:`dadt_ros.beams.plbg`), ``even`` keeps
-#: ``source_beams`` evenly spaced beams (the paper's rule).
-PLBG_SELECTIONS = ("match", "even")
+#: table (see :mod:`dadt_ros.beams.plbg`), ``even`` keeps ``source_beams`` evenly spaced beams
+#: (the paper's rule), ``auto`` (default) is ``match`` when the source sensor is a known profile
+#: and ``even`` otherwise (a checkpoint of some other sensor still finetunes).
+PLBG_SELECTIONS = ("auto", "match", "even")
 
 
 @dataclass
@@ -49,7 +50,7 @@ class FinetuneConfig:
     lambda_c: float = 1.0
     lambda_o: float = 1.0
     source_beams: int = 40
-    plbg_select: str = "match"
+    plbg_select: str = "auto"
     source_sensor: str | None = None  # None: the checkpoint's sensor (its elevation table)
     steps: int = 400
     batch_size: int = 4
@@ -123,12 +124,15 @@ def with_teacher_mask(frame: LabelledFrame, mask: np.ndarray) -> LabelledFrame:
 
 
 def source_elevations(config: FinetuneConfig, checkpoint_sensor: str) -> tuple[float, ...] | None:
-    """The source sensor's beam elevations (degrees) that ``match`` PLBG keeps, None for ``even``."""
-    if config.plbg_select != "match":
+    """The source sensor's beam elevations (degrees) that ``match`` PLBG keeps; None: keep
+    ``source_beams`` evenly (``even``, or ``auto`` for a sensor without a profile)."""
+    if config.plbg_select == "even":
         return None
     from dadt_ros.sim.profiles import PROFILES
 
     sensor = config.source_sensor or checkpoint_sensor
+    if sensor not in PROFILES and config.plbg_select == "auto":
+        return None
     if sensor not in PROFILES:
         raise ValueError(
             f"PLBG 'match' needs the source sensor's elevation table, but {sensor!r} is not one "

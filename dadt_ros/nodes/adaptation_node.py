@@ -51,6 +51,7 @@ from dadt_ros.pointcloud import PointCloudError, cloud_to_xyzi
 from dadt_ros.runtime.adaptation import (
     METHODS,
     METRICS,
+    PLBG_SELECTIONS,
     AdaptationBuffer,
     AdaptationConfig,
     AdaptationError,
@@ -106,7 +107,15 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     "checkpoint": ("", parameter_descriptor("Initial (base) model; '' = the shipped checkpoint")),
     "method": ("dadt", parameter_descriptor("Finetuning method", choices=METHODS)),
     "source_beams": (40, parameter_descriptor("Beams of the pre-training sensor", int_range=(1, 512))),
-    "plbg": (True, parameter_descriptor("Teacher input resampled to source_beams (DADT only)")),
+    "plbg": (True, parameter_descriptor("Teacher input resampled to the source's beams (DADT)")),
+    "plbg_select": (
+        "auto",
+        parameter_descriptor(
+            "PLBG beams: match (nearest the source sensor's elevations), even (source_beams "
+            "evenly spaced), auto (match for a known sensor profile, else even)",
+            choices=PLBG_SELECTIONS,
+        ),
+    ),
     "steps": (200, parameter_descriptor("Optimiser steps per run", int_range=(1, 1_000_000))),
     "batch_size": (4, parameter_descriptor("Frames per step", int_range=(1, 256))),
     "lr": (2e-3, parameter_descriptor("Peak learning rate", float_range=(1e-7, 1.0))),

@@ -41,6 +41,8 @@ TUNER = "dadt_ros.dadt.tuner:finetune"
 SCORER = "dadt_ros.runtime.adaptation_worker:checkpoint_score"
 METHODS: tuple[str, ...] = ("dadt", "vanilla")
 METRICS: tuple[str, ...] = ("kitti", "waymo")
+# The tuner's PLBG selections (dadt_ros.dadt.tuner.PLBG_SELECTIONS; that module needs torch).
+PLBG_SELECTIONS: tuple[str, ...] = ("auto", "match", "even")
 STATE_FILE = "state.json"
 JOB_FILE = "job.json"
 OUTCOME_FILE = "outcome.json"
@@ -65,6 +67,7 @@ class AdaptationConfig:
     method: str = "dadt"
     source_beams: int = 40
     plbg: bool = True
+    plbg_select: str = "auto"
     steps: int = 200
     batch_size: int = 4
     lr: float = 2e-3
@@ -82,6 +85,10 @@ class AdaptationConfig:
         problems = []
         if self.method not in METHODS:
             problems.append(f"method {self.method!r} is not one of {', '.join(METHODS)}")
+        if self.plbg_select not in PLBG_SELECTIONS:
+            problems.append(
+                f"plbg_select {self.plbg_select!r} is not one of {', '.join(PLBG_SELECTIONS)}"
+            )
         if self.metric not in METRICS:
             problems.append(f"metric {self.metric!r} is not one of {', '.join(METRICS)}")
         if not 0.0 < self.val_fraction < 1.0:
@@ -107,6 +114,7 @@ class AdaptationConfig:
         return {
             "method": self.method,
             "plbg": self.plbg,
+            "plbg_select": self.plbg_select,
             "source_beams": self.source_beams,
             "steps": self.steps,
             "batch_size": self.batch_size,

@@ -101,14 +101,17 @@ def test_ema_run_validates_the_average_and_moves_off_the_start(pretrained, targe
 def test_match_plbg_uses_the_source_sensors_elevations(target_frames):
     from dadt_ros.sim.profiles import PROFILES
 
-    match = FinetuneConfig(method="dadt")
+    match = FinetuneConfig(method="dadt", plbg_select="match")
     assert source_elevations(match, "vlp16") == PROFILES["vlp16"].elevations_deg
     assert source_elevations(FinetuneConfig(method="dadt", source_sensor="pandar40"), "vlp16") == (
         PROFILES["pandar40"].elevations_deg
     )
     assert source_elevations(FinetuneConfig(method="dadt", plbg_select="even"), "vlp16") is None
+    # auto (the default): match for a known profile, even beams for any other sensor
+    assert source_elevations(FinetuneConfig(method="dadt"), "hdl32") == PROFILES["hdl32"].elevations_deg
+    assert source_elevations(FinetuneConfig(method="dadt"), "some_lidar") is None
     with pytest.raises(ValueError, match="elevation table"):
-        source_elevations(match, "some_lidar")
+        source_elevations(FinetuneConfig(method="dadt", plbg_select="match"), "some_lidar")
     with pytest.raises(ValueError, match="plbg_select"):
         FinetuneConfig(plbg_select="random")
     # hdl32 (1.33 deg apart) matched to a VLP-16 (2 deg apart over -15..15): beams nearest the

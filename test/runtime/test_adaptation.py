@@ -117,6 +117,16 @@ def test_config_refuses_bad_values_with_one_clear_error():
         AdaptationConfig(val_fraction=1.0)
     with pytest.raises(AdaptationError, match="min_frames"):
         AdaptationConfig(min_frames=1)
+    with pytest.raises(AdaptationError, match="plbg_select 'random'"):
+        AdaptationConfig(plbg_select="random")
+    assert AdaptationConfig(plbg_select="even").finetune_options()["plbg_select"] == "even"
+
+
+def test_plbg_selections_match_the_tuners():
+    from dadt_ros.dadt.tuner import PLBG_SELECTIONS as TUNER_SELECTIONS
+    from dadt_ros.runtime.adaptation import PLBG_SELECTIONS
+
+    assert PLBG_SELECTIONS == TUNER_SELECTIONS
 
 
 @pytest.mark.parametrize(
