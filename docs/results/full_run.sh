@@ -13,8 +13,8 @@ worker() {
   local common=(--out "$out" --threads 1 --no-progress --worker "$i/2")
   .venv/bin/dadt experiment real "${common[@]}"
   .venv/bin/dadt experiment lambdas --seeds 0 1 "${common[@]}"
+  .venv/bin/dadt experiment figures "${common[@]}"  # five of table1's seed-0 models
   .venv/bin/dadt experiment table1 "${common[@]}"
-  .venv/bin/dadt experiment figures "${common[@]}"  # table1's seed-0 models
   .venv/bin/dadt experiment ablation --seeds 0 1 "${common[@]}"
   .venv/bin/dadt experiment continual --seeds 0 1 "${common[@]}"
   .venv/bin/dadt experiment semi --seeds 0 1 "${common[@]}"
