@@ -3,7 +3,7 @@
 # torch thread each (2 cores). Resumable: rerunning skips every finished cell.
 # Seeds: 0 1 2 for table1 and real; 0 1 for the lambda, ablation, continual and semi tables
 # (CPU budget).
-set -euo pipefail
+set -uo pipefail  # no -e: one failed experiment must not stop a worker's others
 cd "$(dirname "$0")/../.."
 out=${OUT:-docs/results/full}
 mkdir -p "$out"
@@ -11,13 +11,12 @@ export OMP_NUM_THREADS=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 worker() {
   local i=$1
   local common=(--out "$out" --threads 1 --no-progress --worker "$i/2")
-  .venv/bin/dadt experiment real "${common[@]}"
-  .venv/bin/dadt experiment lambdas --seeds 0 1 "${common[@]}"
-  .venv/bin/dadt experiment figures "${common[@]}"  # five of table1's seed-0 models
-  .venv/bin/dadt experiment table1 "${common[@]}"
-  .venv/bin/dadt experiment ablation --seeds 0 1 "${common[@]}"
-  .venv/bin/dadt experiment continual --seeds 0 1 "${common[@]}"
-  .venv/bin/dadt experiment semi --seeds 0 1 "${common[@]}"
+  local step
+  for step in real "lambdas --seeds 0 1" figures table1 "ablation --seeds 0 1" \
+    "continual --seeds 0 1" "semi --seeds 0 1"; do
+    # shellcheck disable=SC2086  # $step is an experiment name and its options
+    .venv/bin/dadt experiment $step "${common[@]}" || echo "worker $i: experiment $step failed"
+  done
 }
 worker 0 > "$out/worker0.log" 2>&1 &
 worker 1 > "$out/worker1.log" 2>&1 &

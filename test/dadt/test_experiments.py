@@ -372,6 +372,30 @@ def test_workers_share_a_folder_and_finish_the_experiment_together(quick_run, tm
         run_experiments(["table1"], out, protocol, quick_run["source"], worker=(2, 2), **run)
 
 
+def test_a_dependency_another_worker_holds_is_waited_for(quick_run, tmp_path, monkeypatch):
+    import threading
+    import time
+
+    from dadt_ros.dadt.experiments.claims import Claims
+
+    monkeypatch.setenv("DADT_CACHE", str(quick_run["cache"]))
+    claims = Claims(tmp_path / "claims")
+    runner = CellRunner(
+        tmp_path, quick_run["protocol"], quick_run["source"], progress=False, log=lambda _: None,
+        claims=claims,
+    )
+    runner.claim_poll_s = 0.05
+    spec = figure_models(quick_run["protocol"])["oracle"]
+    runner.specs[spec.key] = spec
+    claims.path(spec.key).write_text(f"{os.getppid()}\n")  # a live worker is on it
+    released = threading.Timer(0.5, claims.path(spec.key).unlink)
+    started = time.perf_counter()
+    released.start()
+    model, _ = runner.model_of(spec.key)  # waits, then (the holder left it undone) trains it
+    assert time.perf_counter() - started >= 0.5 and model is not None
+    assert runner.store.checkpoint(spec.key).is_file() and runner.finetunes == 1
+
+
 def test_claims_are_exclusive_while_held(tmp_path):
     from dadt_ros.dadt.experiments.claims import Claims
 

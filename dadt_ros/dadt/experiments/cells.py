@@ -201,6 +201,7 @@ class CellRunner:
         self._semi_pool: Sequence[LabelledFrame] | None = None
         self.finetunes = 0
         self.claims = claims  # set: other workers share the store; skip cells they hold
+        self.claim_poll_s = 10.0
         self.left_to_others: list[str] = []
 
     # -- data --------------------------------------------------------------------------------
@@ -309,8 +310,16 @@ class CellRunner:
             return self.source
         if key not in self.specs:
             raise ProtocolError(f"cell {key} is needed but not in the plan")
-        if not self.store.checkpoint(key).is_file():
-            self.ensure(self.specs[key], need_checkpoint=True)
+        while not self.store.checkpoint(key).is_file():
+            if self.claims is None:
+                self.ensure(self.specs[key], need_checkpoint=True)
+                break
+            # A dependency another worker is computing: wait for it rather than train it twice.
+            with self.claims.hold(key) as held:
+                if held:
+                    self.ensure(self.specs[key], need_checkpoint=True)
+                    break
+            time.sleep(self.claim_poll_s)
         return load_checkpoint(self.store.checkpoint(key))
 
     def training_frames(self, spec: CellSpec) -> tuple[list, list, list, dict[str, Any] | None]:
@@ -367,7 +376,7 @@ class CellRunner:
         from dadt_ros.models.checkpoint import load_checkpoint
 
         started = time.perf_counter()
-        work = self.store.out_dir / "work" / spec.key
+        work = self.store.out_dir / "work" / f"{spec.key}.{os.getpid()}"  # one per worker
         shutil.rmtree(work, ignore_errors=True)
         cell: dict[str, Any] = {
             "key": spec.key,

@@ -119,7 +119,8 @@ def run_experiments(
             write_report(out_dir)  # after every experiment, so a long run shows its progress
     work = out_dir / "work"
     if work.is_dir() and not any(work.iterdir()):
-        work.rmdir()
+        with contextlib.suppress(OSError):  # another worker may have just started a cell
+            work.rmdir()
     return out_dir / "report.md", runner
 
 
