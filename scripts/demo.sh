@@ -35,8 +35,8 @@ fi
 
 step "beams of one scan (K-means on the inclination angle, paper eq. 1)"
 $dadt beams "$frame"
-step "pseudo low-beam generation: 64 -> 32 beams, as the DADT teacher sees the cloud"
-$dadt plbg "$frame" --beams 32 --out "$out/plbg32.bin"
+step "pseudo low-beam generation: the beams nearest the Pandar40 source's, as DADT's teacher sees the cloud"
+$dadt plbg "$frame" --match pandar40 --out "$out/plbg_pandar40.bin"
 
 step "detections of the shipped pre-trained model (simulated Pandar40 source) on frames $frames"
 $dadt eval --data "$data" --frames "$frames" $fov
