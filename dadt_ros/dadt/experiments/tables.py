@@ -294,6 +294,26 @@ def section_real(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) ->
     return section
 
 
+def _per_class(members: list[CellSpec], cells: Cells, name: str, target: Target) -> list[str]:
+    """Per-class primary-metric texts of a row (empty for a metric without classes)."""
+    metrics = target_metrics(target)
+    if not metrics.per_class:
+        return []
+    return [stat_text(members, cells, name, f"{metrics.per_class[0]}/{c}") for c in target.classes]
+
+
+def _row_data(
+    members: list[CellSpec], vanilla: list[CellSpec], cells: Cells, name: str, metric: str
+) -> dict[str, Any]:
+    """A variant row's JSON: its statistic and its gap to vanilla over paired seeds."""
+    return {
+        "stat": stat_json(aggregate(by_seed(members, cells, name, metric).values())),
+        "vs_vanilla": gap_stats(
+            by_seed(vanilla, cells, name, metric), by_seed(members, cells, name, metric)
+        ),
+    }
+
+
 def section_ablation(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) -> Section:
     from dadt_ros.dadt.figures import FigureError, plot_ablation
 
@@ -308,11 +328,7 @@ def section_ablation(protocol: Protocol, cells: Cells, out_dir: Path, info: dict
     yes = {True: "✓", False: "✗"}
     for variant, label, plbg, lo, lc in ABLATION_ROWS:
         members = groups[variant]
-        per_class = (
-            [stat_text(members, cells, name, f"{metrics.per_class[0]}/{c}") for c in target.classes]
-            if metrics.per_class
-            else []
-        )
+        per_class = _per_class(members, cells, name, target)
         vs_full = gap_cells(groups["dadt"], members, cells, name, metrics.primary)
         vs_vanilla = gap_cells(groups["vanilla"], members, cells, name, metrics.primary)
         if variant != "vanilla":
@@ -332,13 +348,7 @@ def section_ablation(protocol: Protocol, cells: Cells, out_dir: Path, info: dict
         stat = aggregate(by_seed(members, cells, name, metrics.primary).values())
         if stat.mean is not None:
             bars.append((label, stat.mean, stat.std))
-        section.data[variant] = {
-            "stat": stat_json(stat),
-            "vs_vanilla": gap_stats(
-                by_seed(groups["vanilla"], cells, name, metrics.primary),
-                by_seed(members, cells, name, metrics.primary),
-            ),
-        }
+        section.data[variant] = _row_data(members, groups["vanilla"], cells, name, metrics.primary)
     header = [
         "row",
         "PLBG",
@@ -378,11 +388,7 @@ def section_lambdas(protocol: Protocol, cells: Cells, out_dir: Path, info: dict)
     rows, gaps = [], {}
     for variant, label, _ in LAMBDA_ROWS:
         members = groups[variant]
-        per_class = [
-            stat_text(members, cells, name, f"{metrics.per_class[0]}/{c}")
-            for c in target.classes
-            if metrics.per_class
-        ]
+        per_class = _per_class(members, cells, name, target)
         vs_vanilla = gap_cells(groups["vanilla"], members, cells, name, metrics.primary)
         if variant != "vanilla":
             gaps[label] = vs_vanilla
@@ -394,13 +400,7 @@ def section_lambdas(protocol: Protocol, cells: Cells, out_dir: Path, info: dict)
                 f"{vs_vanilla.text()} ({vs_vanilla.verdict()})" if variant != "vanilla" else "-",
             ]
         )
-        section.data[variant] = {
-            "stat": stat_json(aggregate(by_seed(members, cells, name, metrics.primary).values())),
-            "vs_vanilla": gap_stats(
-                by_seed(groups["vanilla"], cells, name, metrics.primary),
-                by_seed(members, cells, name, metrics.primary),
-            ),
-        }
+        section.data[variant] = _row_data(members, groups["vanilla"], cells, name, metrics.primary)
     header = [
         "row",
         *[f"{metrics.per_class[0]} {c}" for c in target.classes if metrics.per_class],
