@@ -377,6 +377,27 @@ def evaluate_model(
     return result
 
 
+def low_beam_frames(
+    frames: Iterable[LabelledFrame],
+    target_beams: int | None = None,
+    source_elevations_deg: Sequence[float] | None = None,
+) -> Iterator[LabelledFrame]:
+    """``frames`` with their clouds PLBG-resampled (what DADT's teacher sees); the labels stay
+    those of the full cloud, so a score measures the model on the sparser view of the scene."""
+    from dadt_ros.beams import pseudo_low_beam
+
+    for frame in frames:
+        result = pseudo_low_beam(
+            frame.points,
+            target_beams,
+            source_elevations_deg=source_elevations_deg,
+            ring=frame.ring,
+        )
+        mask = result.mask
+        ring = None if frame.ring is None else frame.ring[mask]
+        yield dataclasses.replace(frame, points=frame.points[mask], ring=ring)
+
+
 def load_model(path: str | Path | None = None) -> tuple[Any, Any]:
     """``(Detector, CheckpointMeta)`` from ``path``, or from the shipped checkpoint when None."""
     from dadt_ros.models import load_checkpoint

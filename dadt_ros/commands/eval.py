@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from dadt_ros.commands._argtypes import positive_int
 from dadt_ros.commands.detect import add_model_data_arguments
 
 _CEILING_NOTE = (
@@ -29,6 +30,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="kitti",
         help="kitti: 3D and BEV AP R40 per difficulty; waymo: LEVEL_1 3D AP and APH",
     )
+    from dadt_ros.sim.profiles import PROFILES
+
+    teacher = parser.add_mutually_exclusive_group()
+    teacher.add_argument(
+        "--plbg-match",
+        choices=sorted(PROFILES),
+        metavar="SENSOR",
+        help="score the model on pseudo low-beam clouds: the beams nearest this sensor "
+        f"profile's elevations ({', '.join(sorted(PROFILES))}), as DADT's teacher sees them",
+    )
+    teacher.add_argument(
+        "--plbg-beams",
+        type=positive_int,
+        metavar="N",
+        help="score the model on pseudo low-beam clouds keeping N beams evenly",
+    )
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
     parser.set_defaults(func=handler)
 
@@ -49,6 +66,10 @@ def format_table(result: dict) -> str:
         f"{result['seconds']:.1f} s ({result['frames_per_s']:.2f} frames/s)"
     )
     lines = [head]
+    plbg = result.get("plbg")
+    if plbg:
+        kept = f"the beams nearest {plbg['match']}" if plbg.get("match") else f"{plbg['beams']} beams"
+        lines.append(f"the model saw pseudo low-beam clouds ({kept}); the labels are the full scan's")
     if result["metric"] == "kitti":
         lines.append(f"{'class':<12}{'AP R40':<8}{'easy':>18}{'moderate':>18}{'hard':>18}")
         for cls, metrics in classes.items():
@@ -66,10 +87,15 @@ def format_table(result: dict) -> str:
 
 
 def handler(args: argparse.Namespace) -> int:
-    from dadt_ros.evaluate_model import evaluate_model, load_frames, load_model
+    from dadt_ros.evaluate_model import evaluate_model, load_frames, load_model, low_beam_frames
     from dadt_ros.models.pretrained import default_checkpoint_path
+    from dadt_ros.sim.profiles import PROFILES
 
     frames = load_frames(args.data, split=args.split, frame_range=args.frames)
+    low_beam = args.plbg_match is not None or args.plbg_beams is not None
+    if low_beam:
+        elevations = PROFILES[args.plbg_match].elevations_deg if args.plbg_match else None
+        frames = low_beam_frames(frames, args.plbg_beams, elevations)
     checkpoint = args.ckpt if args.ckpt is not None else default_checkpoint_path()
     model, _meta = load_model(checkpoint)
     result = evaluate_model(
@@ -82,5 +108,7 @@ def handler(args: argparse.Namespace) -> int:
         progress=not args.json,
     )
     result["checkpoint"] = str(Path(checkpoint))
+    if low_beam:
+        result["plbg"] = {"match": args.plbg_match, "beams": args.plbg_beams}
     print(json.dumps(result) if args.json else format_table(result))
     return 0

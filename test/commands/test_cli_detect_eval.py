@@ -171,3 +171,65 @@ def test_bad_data_and_arguments_fail_clearly(sim_root, tiny_checkpoint, tmp_path
     with pytest.raises(SystemExit):
         main(["eval", *ckpt, "--data", str(sim_root), "--score-threshold", "1.5"])
     assert "in [0, 1]" in capsys.readouterr().err
+
+
+class CountingModel:
+    """Detects nothing; records how many points each cloud it is given has."""
+
+    class_names = CLASS_NAMES
+
+    def __init__(self):
+        self.sizes = []
+
+    def predict(self, points_list, score_threshold=None):
+        self.sizes.extend(len(p) for p in points_list)
+        return [Detections() for _ in points_list]
+
+
+@pytest.fixture(scope="module")
+def hdl64_root(tmp_path_factory):
+    """Two simulated HDL-64E frames with their ring channel (what PLBG reads)."""
+    from dadt_ros.sim import simulate
+
+    root = tmp_path_factory.mktemp("hdl64")
+    write_kitti(list(simulate("hdl64", 2, seed=4, frames_per_scene=1)), root)
+    return root
+
+
+def test_low_beam_frames_keep_labels_and_a_subset_of_the_points(hdl64_root):
+    from dadt_ros.sim.profiles import PROFILES
+
+    frames = list(core.load_frames(hdl64_root))
+    low = list(core.low_beam_frames(frames, source_elevations_deg=PROFILES["pandar40"].elevations_deg))
+    for full, sparse in zip(frames, low, strict=True):
+        assert 0.3 * len(full.points) < len(sparse.points) < 0.8 * len(full.points)
+        assert len(np.unique(sparse.ring)) < len(np.unique(full.ring))
+        assert set(map(tuple, sparse.points)) <= set(map(tuple, full.points))
+        np.testing.assert_array_equal(sparse.boxes, full.boxes)
+        np.testing.assert_array_equal(sparse.names, full.names)
+    even = next(core.low_beam_frames(frames[:1], target_beams=16))
+    assert len(np.unique(even.ring)) == 16
+
+
+def test_eval_on_the_teachers_low_beam_view(hdl64_root, tmp_path, capsys, monkeypatch):
+    model = CountingModel()
+    meta = SimpleNamespace(sensor="counting", weights_sha256="0" * 64)
+    monkeypatch.setattr(core, "load_model", lambda path=None: (model, meta))
+    monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
+    data = ["eval", "--data", str(hdl64_root)]
+    assert main([*data, "--json"]) == 0
+    full = json.loads(capsys.readouterr().out)
+    assert "plbg" not in full
+    assert main([*data, "--plbg-match", "pandar40", "--json"]) == 0
+    low = json.loads(capsys.readouterr().out)
+    assert low["plbg"] == {"match": "pandar40", "beams": None}
+    assert low["ceiling"] == full["ceiling"]  # the same labels are scored
+    assert all(s < f for s, f in zip(model.sizes[2:], model.sizes[:2], strict=True))
+    assert main([*data, "--plbg-beams", "32"]) == 0
+    assert "pseudo low-beam clouds (32 beams)" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main([*data, "--plbg-beams", "32", "--plbg-match", "pandar40"])
+    assert "not allowed with" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*data, "--plbg-beams", "0"])
+    assert "--plbg-beams" in capsys.readouterr().err

@@ -12,7 +12,7 @@ import torch
 from dadt_ros.cli import main
 from dadt_ros.dadt.experiments import protocol as protocols
 from dadt_ros.dadt.experiments.cells import CellRunner, CellStore
-from dadt_ros.dadt.experiments.plans import figure_models, plan_table1
+from dadt_ros.dadt.experiments.plans import figure_models, plan_lambdas, plan_table1
 from dadt_ros.dadt.experiments.protocol import (
     Protocol,
     ProtocolError,
@@ -250,6 +250,35 @@ def test_report_from_hand_made_cells(tmp_path):
     results = json.loads((tmp_path / "results.json").read_text())
     gap = results["experiments"]["table1"]["sim_kitti"]["32"]["gap"]
     assert gap["gap"] == pytest.approx(6.0) and gap["exceeds_std"] is True
+
+
+def test_lambda_is_chosen_per_seed_on_validation_not_evaluation(tmp_path):
+    protocol = replace(protocols.full_protocol(), seeds=(0, 1))
+    store = CellStore(tmp_path)
+    # (evaluation score, validation score): seed 0's best validation is lambda 0.3, seed 1's
+    # lambda 0.1; lambda 1 has the best evaluation score and must not be picked for it
+    scores = {
+        "vanilla": ((10.0, 5.0), (12.0, 5.0)),
+        "dadt": ((40.0, 1.0), (40.0, 1.0)),
+        "dadt_lambda_0.3": ((20.0, 9.0), (11.0, 2.0)),
+        "dadt_lambda_0.1": ((30.0, 3.0), (16.0, 8.0)),
+    }
+    for spec in plan_lambdas(protocol):
+        evaluation, validation = scores[spec.variant][spec.seed]
+        cell = _cell(spec, evaluation, 1.0)
+        cell["finetune"]["val_score"] = validation
+        store.save(cell)
+    entry = {"protocol": protocol.to_json(), "status": "done"}
+    (tmp_path / "protocols.json").write_text(json.dumps({"lambdas": entry}))
+    report = write_report(tmp_path).read_text()
+    row = "| DADT, lambda chosen on validation (seed 0: 0.3, seed 1: 0.1) |"
+    assert row in report
+    assert "| 18.00 ± 2.83 | +7.00 (" in report.split(row)[1].split("\n")[0]  # 20 and 16
+    data = json.loads((tmp_path / "results.json").read_text())["experiments"]["lambdas"]
+    assert data["lambda_by_validation"]["chosen"] == {"0": 0.3, "1": 0.1}
+    # a seed with a DADT lambda still running is not picked yet
+    (tmp_path / "cells" / f"{plan_lambdas(protocol)[-1].key}.json").unlink()
+    assert "seed 0: 0.3)" in write_report(tmp_path).read_text()
 
 
 def test_stale_cells_are_left_out_of_the_report(tmp_path):

@@ -407,9 +407,60 @@ def section_lambdas(protocol: Protocol, cells: Cells, out_dir: Path, info: dict)
         "mean",
         "vs vanilla (> std?)",
     ]
+    chosen = lambda_by_validation(groups, cells)
+    if chosen:
+        scores = {seed: value(cells.get(s.key), name, metrics.primary) for seed, s in chosen.items()}
+        vs_vanilla = compare(by_seed(groups["vanilla"], cells, name, metrics.primary), scores)
+        gaps[VALIDATION_LAMBDA_LABEL] = vs_vanilla
+        picks = ", ".join(f"seed {seed}: {LAMBDA_OF[s.variant]:g}" for seed, s in chosen.items())
+        rows.append(
+            [
+                f"{VALIDATION_LAMBDA_LABEL} ({picks})",
+                *[
+                    aggregate(
+                        value(cells.get(s.key), name, f"{metrics.per_class[0]}/{c}")
+                        for s in chosen.values()
+                    ).text()
+                    for c in target.classes
+                    if metrics.per_class
+                ],
+                aggregate(scores.values()).text(),
+                f"{vs_vanilla.text()} ({vs_vanilla.verdict()})",
+            ]
+        )
+        section.data["lambda_by_validation"] = {
+            "chosen": {str(seed): LAMBDA_OF[s.variant] for seed, s in chosen.items()},
+            "stat": stat_json(aggregate(scores.values())),
+            "vs_vanilla": gap_stats(by_seed(groups["vanilla"], cells, name, metrics.primary), scores),
+        }
     section.table("DADT by regulariser weight, mean ± std over seeds", header, rows)
+    section.add(
+        "The last row picks, for each seed, the lambda whose finetune scored best on its own "
+        "validation part (frames held out of the finetune sample, never the evaluation frames). "
+        "Taking the best of the rows above by their evaluation scores would be optimistic."
+    )
     section.add(honesty("Each DADT row", gaps))
     return section
+
+
+VALIDATION_LAMBDA_LABEL = "DADT, lambda chosen on validation"
+LAMBDA_OF = {variant: weight for variant, _, weight in LAMBDA_ROWS}
+
+
+def lambda_by_validation(
+    groups: dict[str, list[CellSpec]], cells: Cells
+) -> dict[int, CellSpec]:
+    """Per seed, the DADT cell (any lambda) with the best validation score; only seeds where
+    every DADT lambda has finished, so a pending cell cannot change a pick later."""
+    dadt = [v for v, _, weight in LAMBDA_ROWS if weight > 0]
+    seeds = sorted({s.seed for v in dadt for s in groups[v]})
+    chosen = {}
+    for seed in seeds:
+        candidates = [s for v in dadt for s in groups[v] if s.seed == seed]
+        if not all(s.key in cells and cells[s.key].get("finetune") for s in candidates):
+            continue
+        chosen[seed] = max(candidates, key=lambda s: cells[s.key]["finetune"]["val_score"])
+    return chosen
 
 
 def section_continual(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) -> Section:
