@@ -6,7 +6,10 @@ import argparse
 import shlex
 from pathlib import Path
 
-EXPERIMENT_NAMES = ("table1", "real", "ablation", "lambdas", "continual", "semi", "figures", "all")
+#: The runner's names, kept here so ``--help`` does not import torch (a test keeps them equal).
+EXPERIMENT_NAMES = (
+    "table1", "real", "ablation", "lambdas", "height", "continual", "semi", "figures", "all"
+)  # fmt: skip
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -16,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Run one experiment of the DADT paper (table1: AP vs frames on simulated KITTI/Waymo "
             "targets; real: real KITTI 0005; ablation; lambdas: smaller regulariser weights; "
-            "continual; semi; figures; or all) as cells (target, method, frames, seed): each "
+            "height: the teacher moved to the source sensor's mounting height; continual; semi; figures; or all) as cells (target, method, frames, seed): each "
             "finetunes the source model and scores it on held-out frames, written to OUT/cells/ as it finishes. A second run skips "
             "finished cells. OUT/report.md, OUT/results.json and PNGs are rewritten after every "
             "experiment; 'report' only rebuilds them. See docs/results/README.md."

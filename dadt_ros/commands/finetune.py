@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from dadt_ros.commands._argtypes import positive_float
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -44,6 +46,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--source-beams", type=int, default=40, help="beams of the source sensor (even PLBG)"
+    )
+    parser.add_argument(
+        "--teacher-height",
+        choices=["off", "align"],
+        default="off",
+        help="align: shift the teacher's cloud so the road lies as far below it as below the "
+        "source sensor (its profile's mounting height); off (default, the paper): leave it",
+    )
+    parser.add_argument(
+        "--target-mount-height",
+        type=positive_float,
+        metavar="M",
+        help="the target sensor's height above the road in metres for --teacher-height align "
+        "(default: estimated from the frames' near-field road points)",
     )
     parser.add_argument("--lambda-c", type=float, default=1.0)
     parser.add_argument("--lambda-o", type=float, default=1.0)
@@ -97,6 +113,8 @@ def handler(args: argparse.Namespace) -> int:
         source_beams=args.source_beams,
         plbg_select=args.plbg_select,
         source_sensor=args.source_sensor,
+        teacher_height=args.teacher_height,
+        target_mount_height=args.target_mount_height,
         steps=args.steps,
         batch_size=args.batch_size,
         lr=args.lr,

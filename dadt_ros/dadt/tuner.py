@@ -2,7 +2,8 @@
 
 Both methods start the student from the pre-trained backbone with a new, randomly initialised
 head (paper section III-A). DADT adds a frozen teacher backbone fed the target cloud resampled to
-the source sensor's beam count (PLBG) and the BEV similarity losses (:mod:`dadt_ros.dadt.objective`).
+the source sensor's beam count (PLBG), optionally also moved to the source sensor's mounting
+height (``teacher_height``), and the BEV similarity losses (:mod:`dadt_ros.dadt.objective`).
 The checkpoint kept is the one that scores best on a held-out validation part of the frames.
 """
 
@@ -34,6 +35,10 @@ METHODS = ("vanilla", "dadt")
 #: (the paper's rule), ``auto`` (default) is ``match`` when the source sensor is a known profile
 #: and ``even`` otherwise (a checkpoint of some other sensor still finetunes).
 PLBG_SELECTIONS = ("auto", "match", "even")
+#: Teacher height: ``align`` shifts the teacher's cloud so the road lies as far below it as
+#: below the source sensor (the target's height estimated from the frames unless given, the
+#: source's from its sensor profile); ``off`` (the paper) leaves it where the target sensor is.
+TEACHER_HEIGHTS = ("off", "align")
 
 
 @dataclass
@@ -52,6 +57,8 @@ class FinetuneConfig:
     source_beams: int = 40
     plbg_select: str = "auto"
     source_sensor: str | None = None  # None: the checkpoint's sensor (its elevation table)
+    teacher_height: str = "off"
+    target_mount_height: float | None = None  # None with "align": estimated from the frames
     steps: int = 400
     batch_size: int = 4
     lr: float = 2e-3
@@ -74,6 +81,10 @@ class FinetuneConfig:
             raise ValueError("source_beams must be >= 1")
         if self.plbg_select not in PLBG_SELECTIONS:
             raise ValueError(f"plbg_select must be one of {PLBG_SELECTIONS}")
+        if self.teacher_height not in TEACHER_HEIGHTS:
+            raise ValueError(f"teacher_height must be one of {TEACHER_HEIGHTS}")
+        if self.target_mount_height is not None and not 0 < self.target_mount_height < 10:
+            raise ValueError("target_mount_height must be in (0, 10) m")
 
     @property
     def weights(self) -> DadtWeights:
@@ -96,6 +107,7 @@ class FinetuneResult:
     steps_per_s: float
     frames_per_s: float
     plbg_seconds: float
+    teacher_z_shift: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
@@ -139,6 +151,28 @@ def source_elevations(config: FinetuneConfig, checkpoint_sensor: str) -> tuple[f
             f"of {sorted(PROFILES)}: pass source_sensor, or plbg_select='even' with source_beams"
         )
     return PROFILES[sensor].elevations_deg
+
+
+def teacher_z_shift(
+    config: FinetuneConfig, frames: Sequence[LabelledFrame], checkpoint_sensor: str
+) -> float:
+    """Metres to add to the teacher's z (0 unless DADT with ``teacher_height="align"``): the
+    target sensor's height above the road minus the source sensor's."""
+    if config.method != "dadt" or config.teacher_height == "off":
+        return 0.0
+    from dadt_ros.beams.mounting import estimate_mount_height
+    from dadt_ros.sim.profiles import PROFILES
+
+    sensor = config.source_sensor or checkpoint_sensor
+    if sensor not in PROFILES:
+        raise ValueError(
+            f"teacher_height 'align' needs the source sensor's mounting height, but {sensor!r} "
+            f"is not one of {sorted(PROFILES)}: pass source_sensor"
+        )
+    target = config.target_mount_height
+    if target is None:
+        target = estimate_mount_height(f.points for f in frames)
+    return float(target - PROFILES[sensor].mount_height)
 
 
 def teacher_masks(
@@ -232,6 +266,7 @@ def finetune(
         train_frames = list(frames)
     elevations = source_elevations(config, meta.sensor) if config.plbg else None
     masked, plbg_seconds = teacher_masks(train_frames, config, elevations)
+    z_shift = teacher_z_shift(config, train_frames, meta.sensor)
 
     source_train = meta.config.get("train", {})
     augment = source_train.get("augment") if config.augment is None else config.augment
@@ -245,6 +280,7 @@ def finetune(
         augment=AugmentConfig.from_dict(augment) if augment else None,
         fov_deg=fov,
         seed=config.seed,
+        teacher_z_shift=z_shift,
     )
     steps_per_epoch = math.ceil(len(dataset) / config.batch_size)
     epochs = max(1, math.ceil(config.steps / steps_per_epoch))
@@ -311,6 +347,7 @@ def finetune(
         steps_per_s=trainer.step / seconds,
         frames_per_s=trainer.step * config.batch_size / seconds,
         plbg_seconds=plbg_seconds,
+        teacher_z_shift=z_shift,
     )
     (out_dir / "result.json").write_text(json.dumps(result.to_json(), indent=2))
     return result

@@ -74,6 +74,9 @@ class DetectionDataset(torch.utils.data.Dataset):
     seed: int = 0
     epoch: int = 0
     sampler: GroundTruthSampler | None = field(default=None, repr=False)
+    #: Added to the teacher's z (m) so that DADT's teacher sees the scene from the source
+    #: sensor's mounting height (:mod:`dadt_ros.beams.mounting`).
+    teacher_z_shift: float = 0.0
 
     def __post_init__(self) -> None:
         self.class_names = tuple(self.class_names)
@@ -163,7 +166,11 @@ class DetectionDataset(torch.utils.data.Dataset):
             "ignore_classes": sample["ignore_classes"],
         }
         if points.shape[1] > 4:
-            out["teacher_points"] = points[points[:, 4] > 0.5, :4].astype(np.float32)
+            teacher = points[points[:, 4] > 0.5, :4].astype(np.float32)
+            if self.teacher_z_shift:
+                teacher[:, 2] += self.teacher_z_shift
+                teacher = teacher[((teacher[:, :3] >= lo) & (teacher[:, :3] < hi)).all(axis=1)]
+            out["teacher_points"] = teacher
         return out
 
     def summary(self) -> dict[str, Any]:

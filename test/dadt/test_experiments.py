@@ -24,6 +24,7 @@ from dadt_ros.dadt.experiments.report import aggregate, compare
 from dadt_ros.dadt.experiments.runner import run_experiments, write_report
 from dadt_ros.dadt.experiments.targets import real_split
 from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
+from dadt_ros.sim import get_profile
 from dadt_ros.models.checkpoint import save_checkpoint
 from dadt_ros.models.detector import build_detector
 from dadt_ros.train.synthetic import tiny_model_config
@@ -46,6 +47,7 @@ def small_protocol(real_root: Path) -> Protocol:
         targets=targets,
         ablation_frames=2,
         lambda_frames=2,
+        height_frames=(2,),
         continual_frames=2,
         semi_pool_frames=3,
         semi_labelled=2,
@@ -92,7 +94,12 @@ def quick_run(tmp_path_factory):
 def test_quick_run_writes_every_experiments_cells(quick_run):
     cells = CellStore(quick_run["out"]).all()
     experiments = {c["experiment"] for c in cells.values()}
-    assert experiments == {"table1", "real", "ablation", "lambdas", "continual", "semi"}
+    assert experiments == {"table1", "real", "ablation", "lambdas", "height", "continual", "semi"}
+    # the teacher-height row moves the teacher to the Pandar40's 1.6 m above the VLP-16's road
+    height = cells["height__sim_waymo__dadt_height__n2__s0"]
+    assert height["spec"]["teacher_height"] == "align" and height["reused_from"] is None
+    assert height["finetune"]["teacher_z_shift"] == pytest.approx(get_profile("vlp16").mount_height - 1.6, abs=0.1)
+    assert cells["height__real_kitti__dadt__n2__s0"]["reused_from"] == "real__real_kitti__dadt__n2__s0"
     # the lambda rows finetune with the smaller weights; lambda 1 is table1's cell, copied
     small = cells["lambdas__sim_kitti__dadt_lambda_0.1__n2__s0"]
     assert small["spec"]["lambda_o"] == small["spec"]["lambda_c"] == 0.1
@@ -149,8 +156,8 @@ def test_second_run_trains_nothing(quick_run, monkeypatch):
 def test_report_has_the_tables_and_links_existing_pngs(quick_run):
     out = quick_run["out"]
     report = (out / "report.md").read_text()
-    titles = ("Table I/II", "Real KITTI 0005", "Table III", "Regulariser weight", "Table IV")
-    for title in (*titles, "Table V", "Figures"):
+    titles = ("Table I/II", "Real KITTI 0005", "Table III", "Regulariser weight", "Teacher height")
+    for title in (*titles, "Table IV", "Table V", "Figures"):
         assert f"## {title}" in report
     assert "gap (DADT - vanilla)" in report and "Teacher's added cost" in report
     assert "dadt experiment all --out" in report and "Quick mode" in report
@@ -164,6 +171,7 @@ def test_report_has_the_tables_and_links_existing_pngs(quick_run):
         "real",
         "ablation",
         "lambdas",
+        "height",
         "continual",
         "semi",
         "figures",
@@ -182,6 +190,9 @@ def test_spec_id_follows_what_decides_a_cell(quick_run):
     assert runner.spec_id(spec) == runner.spec_id(same_elsewhere)
     assert runner.spec_id(spec) != longer.spec_id(spec)
     assert runner.spec_id(spec) != runner.spec_id(replace(spec, seed=7))
+    # options added later change the id only away from their defaults (old cells stay valid)
+    assert runner.spec_id(replace(spec, teacher_height="off", lambda_o=1.0)) == runner.spec_id(spec)
+    assert runner.spec_id(replace(spec, teacher_height="align")) != runner.spec_id(spec)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -437,6 +448,13 @@ def test_claims_are_exclusive_while_held(tmp_path):
     claims.path("cell").write_text("garbage")  # unreadable owner: treated as gone
     with claims.hold("cell") as third:
         assert third
+
+
+def test_the_command_line_offers_every_experiment_of_the_runner():
+    from dadt_ros.commands.experiment import EXPERIMENT_NAMES
+    from dadt_ros.dadt.experiments.runner import NAMES
+
+    assert EXPERIMENT_NAMES == NAMES
 
 
 def test_worker_argument_is_checked():

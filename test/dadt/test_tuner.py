@@ -1,4 +1,5 @@
 import copy
+import json
 
 import numpy as np
 import pytest
@@ -121,3 +122,42 @@ def test_match_plbg_uses_the_source_sensors_elevations(target_frames):
     kept = masked[0].points[:, 4] > 0
     rings = np.unique(target_frames[0].ring[kept])
     assert 10 <= len(rings) <= 16 and 0.2 < kept.mean() < 0.7
+
+
+def test_teacher_height_align_shifts_only_the_teachers_cloud(pretrained, target_frames, tmp_path):
+    from dadt_ros.dadt.tuner import teacher_z_shift
+    from dadt_ros.sim.profiles import PROFILES
+
+    frames = target_frames[:2]
+    off = FinetuneConfig(method="dadt")
+    assert teacher_z_shift(off, frames, "vlp16") == 0.0
+    assert teacher_z_shift(FinetuneConfig(method="vanilla", teacher_height="align"), frames, "vlp16") == 0.0
+    given = FinetuneConfig(method="dadt", teacher_height="align", target_mount_height=2.0)
+    assert teacher_z_shift(given, frames, "vlp16") == pytest.approx(2.0 - PROFILES["vlp16"].mount_height)
+    # estimated: the simulated HDL-32E sits 1.84 m up, the VLP-16 source 1.8 m
+    estimated = teacher_z_shift(FinetuneConfig(method="dadt", teacher_height="align"), frames, "vlp16")
+    assert estimated == pytest.approx(1.84 - 1.8, abs=0.06)
+    with pytest.raises(ValueError, match="mounting height"):
+        teacher_z_shift(FinetuneConfig(method="dadt", teacher_height="align"), frames, "some_lidar")
+    with pytest.raises(ValueError, match="teacher_height"):
+        FinetuneConfig(teacher_height="up")
+    with pytest.raises(ValueError, match="target_mount_height"):
+        FinetuneConfig(target_mount_height=-1.0)
+
+    masked, _ = teacher_masks(frames, FinetuneConfig(method="dadt", source_beams=16))
+    point_range = tuple(TINY_POINT_RANGE)
+    plain = DetectionDataset(masked, point_range=point_range, augment=None)[0]
+    moved = DetectionDataset(masked, point_range=point_range, augment=None, teacher_z_shift=0.3)[0]
+    np.testing.assert_array_equal(moved["points"], plain["points"])  # the student's view
+    lo, hi = point_range[2], point_range[5]
+    still_inside = plain["teacher_points"][:, 2] + 0.3 < hi
+    np.testing.assert_allclose(moved["teacher_points"][:, 2], plain["teacher_points"][still_inside, 2] + 0.3, atol=1e-6)
+    assert (moved["teacher_points"][:, 2] >= lo).all()
+
+    model, meta = load_checkpoint(pretrained)
+    config = FinetuneConfig(
+        method="dadt", teacher_height="align", target_mount_height=2.3, steps=2, batch_size=2, validations=1
+    )
+    result = finetune((model, meta), target_frames, config, tmp_path, progress=False)
+    assert result.teacher_z_shift == pytest.approx(0.5)
+    assert json.loads((tmp_path / "result.json").read_text())["teacher_z_shift"] == pytest.approx(0.5)

@@ -39,6 +39,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "dadt_lambda_0.1": {"method": "dadt", "lambda_o": 0.1, "lambda_c": 0.1},
     "no_lo": {"method": "dadt", "use_lo": False},
     "no_lc": {"method": "dadt", "use_lc": False},
+    "dadt_height": {"method": "dadt", "teacher_height": "align"},
 }
 
 
@@ -62,6 +63,7 @@ class CellSpec:
     use_lc: bool = True
     lambda_o: float = 1.0
     lambda_c: float = 1.0
+    teacher_height: str = "off"
     ema_decay: float | None = None
     new_head: bool = True
     init: str = "source"
@@ -229,8 +231,8 @@ class CellRunner:
         fields = asdict(spec)
         for key in ("experiment", "label", "keep_checkpoint"):
             fields.pop(key)
-        for key in ("lambda_o", "lambda_c"):  # added later: at their default, hashes stay
-            if fields[key] == 1.0:
+        for key, default in (("lambda_o", 1.0), ("lambda_c", 1.0), ("teacher_height", "off")):
+            if fields[key] == default:  # added later: at their default, hashes stay
                 fields.pop(key)
         names = {spec.target, *spec.eval_targets}
         decided_by = {
@@ -357,6 +359,7 @@ class CellRunner:
             use_lc=spec.use_lc,
             lambda_o=spec.lambda_o,
             lambda_c=spec.lambda_c,
+            teacher_height=spec.teacher_height,
             source_beams=target.source_beams,
             steps=self.protocol.steps,
             batch_size=self.protocol.batch_size,

@@ -99,6 +99,36 @@ def plan_lambdas(protocol: Protocol) -> list[CellSpec]:
     ]
 
 
+HEIGHT_ROWS = (  # variant, label
+    ("vanilla", "vanilla"),
+    ("dadt", "DADT (teacher at the target sensor's height, as in the paper)"),
+    ("dadt_height", "DADT, teacher moved to the source sensor's height"),
+)
+
+
+def height_settings(protocol: Protocol) -> list[tuple[str, int]]:
+    """(target, frames) of the teacher-height study, most telling first: every target at the
+    smallest count, then the larger ones (the real target only at its own counts)."""
+    out = []
+    for frames in sorted(protocol.height_frames):
+        for name in protocol.height_targets:
+            target = protocol.target(name)
+            counts = target.frame_counts if target.kind == "real" else (frames,)
+            out += [(name, n) for n in counts if (name, n) not in out]
+    return out
+
+
+def plan_height(protocol: Protocol) -> list[CellSpec]:
+    """DADT with the teacher's cloud shifted to the source sensor's mounting height, against
+    table1's (and real's) vanilla and DADT cells on the same frames."""
+    return [
+        variant_spec("height", name, variant, frames, seed, label=label)
+        for name, frames in height_settings(protocol)
+        for seed in protocol.seeds
+        for variant, label in HEIGHT_ROWS
+    ]
+
+
 def continual_specs(protocol: Protocol) -> dict[str, list[CellSpec]]:
     """Rows of the continual table, each a list over seeds (dependencies come first)."""
     a, b, frames = protocol.continual_a, protocol.continual_b, protocol.continual_frames

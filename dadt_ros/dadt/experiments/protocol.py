@@ -86,6 +86,10 @@ class Protocol:
     ablation_frames: int = 96
     lambda_target: str = "sim_kitti"
     lambda_frames: int = 64
+    #: The teacher-height study: these targets, at these frame counts on the simulated ones
+    #: (the real one at its own), in this order (the first ones matter most).
+    height_targets: tuple[str, ...] = ("sim_waymo", "real_kitti", "sim_kitti")
+    height_frames: tuple[int, ...] = (32, 96)
     continual_a: str = "sim_waymo"
     continual_b: str = "sim_kitti"
     continual_frames: int = 96
@@ -118,6 +122,13 @@ class Protocol:
         for role in ("umap_target", "context_target"):
             if getattr(self, role) not in names:
                 raise ProtocolError(f"{role}={getattr(self, role)!r} is not a target {names}")
+        for name in self.height_targets:
+            target = self.target(name)
+            if target.kind == "sim" and set(self.height_frames) - set(target.frame_counts):
+                raise ProtocolError(
+                    f"height_frames {self.height_frames} are not all {name}'s frame counts "
+                    f"{target.frame_counts} (the study reuses table1's vanilla and DADT cells)"
+                )
         if not 2 <= self.semi_labelled < self.semi_pool_frames:
             raise ProtocolError("semi: need 2 <= labelled frames < pool frames")
         needs = (  # a list: two roles may share a target
@@ -235,6 +246,7 @@ def quick_protocol(seeds: tuple[int, ...] = (0,), steps: int = 3, batch_size: in
         validations=1,
         ablation_frames=8,
         lambda_frames=8,
+        height_frames=(4,),
         continual_frames=8,
         semi_pool_frames=12,
         semi_labelled=4,

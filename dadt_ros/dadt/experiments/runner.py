@@ -23,7 +23,7 @@ from dadt_ros.dadt.experiments.protocol import REAL_BLOCK, SOURCE_BEAMS, VAL_FRA
 from dadt_ros.dadt.experiments.report import render
 from dadt_ros.dadt.experiments.tables import EXPERIMENTS
 
-ORDER = ("table1", "real", "ablation", "lambdas", "continual", "semi", "figures")
+ORDER = ("table1", "real", "ablation", "lambdas", "height", "continual", "semi", "figures")
 NAMES = (*ORDER, "all")
 PROTOCOLS_FILE = "protocols.json"
 TARGETS_FILE = "targets.json"

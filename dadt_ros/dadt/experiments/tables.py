@@ -6,6 +6,8 @@
 * ``ablation``: PLBG, L_o and L_c switched off one at a time at 96 frames (Table III).
 * ``lambdas``: DADT with lambda_o = lambda_c below the paper's 1 (not in the paper: it tests
   whether the regularisers outweigh L_det at this project's feature scale and budget).
+* ``height``: DADT with its teacher's cloud moved to the source sensor's mounting height (not in
+  the paper: the source model's largest gap to sim_waymo is the 0.58 m higher sensor).
 * ``continual``: A = sim_waymo with EMA, then B = sim_kitti (Table IV).
 * ``semi``: 3 % labels plus ST3D-style pseudo labels (Table V).
 * ``figures``: the models behind Figs. 1, 3-5 (the plots are made by :mod:`.figure_run`).
@@ -22,12 +24,15 @@ from dadt_ros.dadt.experiments.cells import CellSpec
 from dadt_ros.dadt.experiments.plans import (
     ABLATION_ROWS,
     CONTINUAL_ROWS,
+    HEIGHT_ROWS,
     LAMBDA_ROWS,
     SEMI_ROWS,
     continual_specs,
+    height_settings,
     plan_ablation,
     plan_continual,
     plan_figures,
+    plan_height,
     plan_lambdas,
     plan_real,
     plan_semi,
@@ -463,6 +468,66 @@ def lambda_by_validation(
     return chosen
 
 
+def section_height(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) -> Section:
+    section = Section("height", "Teacher height: DADT's teacher seen from the source's mounting")
+    specs = plan_height(protocol)
+    section.cells = present(specs, cells)
+    section.add(
+        "Not an experiment of the paper. DADT's teacher is meant to see the target scene as the "
+        "source sensor would; PLBG gives it the source's beams, and here its cloud is also "
+        "shifted in z so the road lies as far below it as below the source sensor (the target "
+        "sensor's height estimated from the finetune frames, `dadt_ros.beams.mounting`; the "
+        "source's from its profile, Pandar40 1.6 m). The student still sees the original cloud. "
+        "Vanilla and DADT rows are table1's and real's cells on the same frames."
+    )
+    rows, gaps = [], {}
+    for name, frames in height_settings(protocol):
+        target = protocol.target(name)
+        metrics = target_metrics(target)
+        groups = {
+            v: [s for s in specs if s.target == name and s.frames == frames and s.variant == v]
+            for v, _ in HEIGHT_ROWS
+        }
+        shifts = [
+            cells[s.key]["finetune"].get("teacher_z_shift")
+            for s in groups["dadt_height"]
+            if s.key in cells and cells[s.key].get("finetune")
+        ]
+        shift = aggregate(v for v in shifts if v is not None)
+        data: dict[str, Any] = {"teacher_z_shift": stat_json(shift)}
+        for variant, label in HEIGHT_ROWS:
+            members = groups[variant]
+            vs_vanilla = gap_cells(groups["vanilla"], members, cells, name, metrics.primary)
+            vs_dadt = gap_cells(groups["dadt"], members, cells, name, metrics.primary)
+            if variant == "dadt_height":
+                gaps[f"{name} {frames} frames"] = vs_vanilla
+            rows.append(
+                [
+                    f"{name}, {frames}",
+                    label,
+                    METRIC_NAMES[metrics.primary],
+                    stat_text(members, cells, name, metrics.primary),
+                    "-" if variant == "vanilla" else f"{vs_vanilla.text()} ({vs_vanilla.verdict()})",
+                    vs_dadt.text() if variant == "dadt_height" else "-",
+                    f"{shift.text()} m" if variant == "dadt_height" and shift.mean is not None else "-",
+                ]
+            )
+            data[variant] = _row_data(members, groups["vanilla"], cells, name, metrics.primary)
+        section.data[f"{name}/{frames}"] = data
+    header = [
+        "target, frames",
+        "row",
+        "metric",
+        "mean ± std",
+        "vs vanilla (> std?)",
+        "vs DADT",
+        "teacher z shift",
+    ]
+    section.table("DADT by teacher height, mean ± std over seeds", header, rows)
+    section.add(honesty("DADT with the teacher at the source's height", gaps))
+    return section
+
+
 def section_continual(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) -> Section:
     section = Section("continual", "Table IV: continual finetuning A -> B")
     rows_specs = continual_specs(protocol)
@@ -601,6 +666,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "real": Experiment("real", plan_real, section_real),
     "ablation": Experiment("ablation", plan_ablation, section_ablation),
     "lambdas": Experiment("lambdas", plan_lambdas, section_lambdas),
+    "height": Experiment("height", plan_height, section_height),
     "continual": Experiment("continual", plan_continual, section_continual),
     "semi": Experiment("semi", plan_semi, section_semi),
     "figures": Experiment("figures", plan_figures, None),
