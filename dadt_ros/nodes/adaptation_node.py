@@ -52,6 +52,7 @@ from dadt_ros.runtime.adaptation import (
     METHODS,
     METRICS,
     PLBG_SELECTIONS,
+    TEACHER_HEIGHTS,
     AdaptationBuffer,
     AdaptationConfig,
     AdaptationError,
@@ -114,6 +115,22 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
             "PLBG beams: match (nearest the source sensor's elevations), even (source_beams "
             "evenly spaced), auto (match for a known sensor profile, else even)",
             choices=PLBG_SELECTIONS,
+        ),
+    ),
+    "teacher_height": (
+        "off",
+        parameter_descriptor(
+            "DADT teacher height: align (the teacher's cloud moved so the road lies as far "
+            "below it as below the source sensor), off (the paper)",
+            choices=TEACHER_HEIGHTS,
+        ),
+    ),
+    "target_mount_height": (
+        0.0,
+        parameter_descriptor(
+            "This LiDAR's height above the road (m) for teacher_height align; 0 = estimate it "
+            "from the buffered clouds",
+            float_range=(0.0, 9.99),
         ),
     ),
     "steps": (200, parameter_descriptor("Optimiser steps per run", int_range=(1, 1_000_000))),

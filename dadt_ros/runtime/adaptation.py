@@ -43,6 +43,7 @@ METHODS: tuple[str, ...] = ("dadt", "vanilla")
 METRICS: tuple[str, ...] = ("kitti", "waymo")
 # The tuner's PLBG selections (dadt_ros.dadt.tuner.PLBG_SELECTIONS; that module needs torch).
 PLBG_SELECTIONS: tuple[str, ...] = ("auto", "match", "even")
+TEACHER_HEIGHTS: tuple[str, ...] = ("off", "align")  # dadt_ros.dadt.tuner.TEACHER_HEIGHTS
 STATE_FILE = "state.json"
 JOB_FILE = "job.json"
 OUTCOME_FILE = "outcome.json"
@@ -68,6 +69,8 @@ class AdaptationConfig:
     source_beams: int = 40
     plbg: bool = True
     plbg_select: str = "auto"
+    teacher_height: str = "off"
+    target_mount_height: float = 0.0  # m above the road; 0: estimated from the frames
     steps: int = 200
     batch_size: int = 4
     lr: float = 2e-3
@@ -89,6 +92,12 @@ class AdaptationConfig:
             problems.append(
                 f"plbg_select {self.plbg_select!r} is not one of {', '.join(PLBG_SELECTIONS)}"
             )
+        if self.teacher_height not in TEACHER_HEIGHTS:
+            problems.append(
+                f"teacher_height {self.teacher_height!r} is not one of {', '.join(TEACHER_HEIGHTS)}"
+            )
+        if not 0.0 <= self.target_mount_height < 10.0:
+            problems.append(f"target_mount_height must be in [0, 10) m, got {self.target_mount_height}")
         if self.metric not in METRICS:
             problems.append(f"metric {self.metric!r} is not one of {', '.join(METRICS)}")
         if not 0.0 < self.val_fraction < 1.0:
@@ -115,6 +124,8 @@ class AdaptationConfig:
             "method": self.method,
             "plbg": self.plbg,
             "plbg_select": self.plbg_select,
+            "teacher_height": self.teacher_height,
+            "target_mount_height": self.target_mount_height or None,
             "source_beams": self.source_beams,
             "steps": self.steps,
             "batch_size": self.batch_size,

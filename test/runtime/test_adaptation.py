@@ -120,13 +120,23 @@ def test_config_refuses_bad_values_with_one_clear_error():
     with pytest.raises(AdaptationError, match="plbg_select 'random'"):
         AdaptationConfig(plbg_select="random")
     assert AdaptationConfig(plbg_select="even").finetune_options()["plbg_select"] == "even"
+    with pytest.raises(AdaptationError, match="teacher_height 'up'"):
+        AdaptationConfig(teacher_height="up")
+    with pytest.raises(AdaptationError, match="target_mount_height"):
+        AdaptationConfig(target_mount_height=-1.0)
+    options = AdaptationConfig(teacher_height="align").finetune_options()
+    assert options["teacher_height"] == "align" and options["target_mount_height"] is None
+    assert AdaptationConfig(target_mount_height=2.1).finetune_options()["target_mount_height"] == 2.1
 
 
 def test_plbg_selections_match_the_tuners():
+    from dadt_ros.dadt.tuner import FinetuneConfig
     from dadt_ros.dadt.tuner import PLBG_SELECTIONS as TUNER_SELECTIONS
-    from dadt_ros.runtime.adaptation import PLBG_SELECTIONS
+    from dadt_ros.dadt.tuner import TEACHER_HEIGHTS as TUNER_HEIGHTS
+    from dadt_ros.runtime.adaptation import PLBG_SELECTIONS, TEACHER_HEIGHTS
 
-    assert PLBG_SELECTIONS == TUNER_SELECTIONS
+    assert PLBG_SELECTIONS == TUNER_SELECTIONS and TEACHER_HEIGHTS == TUNER_HEIGHTS
+    FinetuneConfig(**AdaptationConfig(teacher_height="align").finetune_options())  # accepted
 
 
 @pytest.mark.parametrize(
