@@ -46,8 +46,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="N",
         help="score the model on pseudo low-beam clouds keeping N beams evenly",
     )
+    parser.add_argument(
+        "--z-shift",
+        type=z_shift,
+        metavar="M|auto",
+        help="move every cloud up by M metres before the model and its boxes back down: the "
+        "scene as seen from M m lower. auto: the model's sensor profile's mounting height minus "
+        "the data's, estimated from its road points (DADT's --teacher-height align)",
+    )
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
     parser.set_defaults(func=handler)
+
+
+def z_shift(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected metres or 'auto', got {text!r}") from None
+    if not abs(value) < 10:
+        raise argparse.ArgumentTypeError(f"a shift of {text} m is not a sensor height difference")
+    return value
 
 
 def _cell(value: float | None, ceiling: float | None) -> str:
@@ -66,6 +86,9 @@ def format_table(result: dict) -> str:
         f"{result['seconds']:.1f} s ({result['frames_per_s']:.2f} frames/s)"
     )
     lines = [head]
+    height = result.get("height")
+    if height:
+        lines.append(f"clouds moved up {height['z_shift']:+.3f} m for the model (boxes moved back)")
     plbg = result.get("plbg")
     if plbg:
         kept = f"the beams nearest {plbg['match']}" if plbg.get("match") else f"{plbg['beams']} beams"
@@ -87,7 +110,14 @@ def format_table(result: dict) -> str:
 
 
 def handler(args: argparse.Namespace) -> int:
-    from dadt_ros.evaluate_model import evaluate_model, load_frames, load_model, low_beam_frames
+    from dadt_ros.beams.mounting import estimate_mount_height
+    from dadt_ros.evaluate_model import (
+        HeightShiftedModel,
+        evaluate_model,
+        load_frames,
+        load_model,
+        low_beam_frames,
+    )
     from dadt_ros.models.pretrained import default_checkpoint_path
     from dadt_ros.sim.profiles import PROFILES
 
@@ -97,7 +127,22 @@ def handler(args: argparse.Namespace) -> int:
         elevations = PROFILES[args.plbg_match].elevations_deg if args.plbg_match else None
         frames = low_beam_frames(frames, args.plbg_beams, elevations)
     checkpoint = args.ckpt if args.ckpt is not None else default_checkpoint_path()
-    model, _meta = load_model(checkpoint)
+    model, meta = load_model(checkpoint)
+    shift = None
+    if args.z_shift is not None:
+        if args.z_shift == "auto":
+            frames = list(frames)
+            target = estimate_mount_height(f.points for f in frames)
+            if meta.sensor not in PROFILES:
+                raise ValueError(
+                    f"--z-shift auto needs the model's sensor profile; {meta.sensor!r} is not one "
+                    f"of {sorted(PROFILES)}: give the shift in metres"
+                )
+            shift = {"data_mount_height": target, "model_mount_height": PROFILES[meta.sensor].mount_height}
+            shift["z_shift"] = target - shift["model_mount_height"]
+        else:
+            shift = {"z_shift": args.z_shift}
+        model = HeightShiftedModel(model, shift["z_shift"])
     result = evaluate_model(
         model,
         frames,
@@ -108,6 +153,8 @@ def handler(args: argparse.Namespace) -> int:
         progress=not args.json,
     )
     result["checkpoint"] = str(Path(checkpoint))
+    if shift is not None:
+        result["height"] = shift
     if low_beam:
         result["plbg"] = {"match": args.plbg_match, "beams": args.plbg_beams}
     print(json.dumps(result) if args.json else format_table(result))

@@ -233,3 +233,51 @@ def test_eval_on_the_teachers_low_beam_view(hdl64_root, tmp_path, capsys, monkey
     with pytest.raises(SystemExit):
         main([*data, "--plbg-beams", "0"])
     assert "--plbg-beams" in capsys.readouterr().err
+
+
+class RecordingModel(CountingModel):
+    """Records each cloud's lowest z and returns one Car at z = 0."""
+
+    def __init__(self):
+        super().__init__()
+        self.floors = []
+
+    def predict(self, points_list, score_threshold=None):
+        self.floors.extend(float(np.percentile(p[:, 2], 1)) for p in points_list)
+        box = np.array([[10.0, 0.0, 0.0, 4.0, 1.8, 1.5, 0.0]])
+        return [Detections(box, np.array(["Car"], dtype=object), np.array([0.9])) for _ in points_list]
+
+
+def test_height_shifted_model_moves_clouds_up_and_boxes_back():
+    inner = RecordingModel()
+    cloud = np.array([[5.0, 0.0, -2.0, 0.1], [6.0, 1.0, -1.0, 0.2]], np.float32)
+    (det,) = core.HeightShiftedModel(inner, 0.5).predict([cloud])
+    assert inner.floors[0] == pytest.approx(-2.0 + 0.5 + 0.01, abs=0.02)
+    assert det.boxes[0, 2] == pytest.approx(-0.5) and cloud[0, 2] == -2.0  # the input is kept
+    assert core.HeightShiftedModel(inner, 0.5).class_names == CLASS_NAMES
+
+
+def test_eval_z_shift_given_or_estimated(hdl64_root, tmp_path, capsys, monkeypatch):
+    model = RecordingModel()
+    meta = SimpleNamespace(sensor="pandar40", weights_sha256="0" * 64)
+    monkeypatch.setattr(core, "load_model", lambda path=None: (model, meta))
+    monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
+    data = ["eval", "--data", str(hdl64_root), "--json"]
+    assert main(data) == 0
+    assert "height" not in json.loads(capsys.readouterr().out)
+    assert main([*data, "--z-shift", "0.25"]) == 0
+    assert json.loads(capsys.readouterr().out)["height"] == {"z_shift": 0.25}
+    assert main([*data, "--z-shift", "auto"]) == 0
+    height = json.loads(capsys.readouterr().out)["height"]
+    # the simulated HDL-64E sits 1.73 m up, the Pandar40 model's sensor 1.6 m
+    assert height["model_mount_height"] == 1.6
+    assert height["z_shift"] == pytest.approx(0.13, abs=0.06)
+    plain, quarter, auto = model.floors[:2], model.floors[2:4], model.floors[4:]
+    assert quarter == pytest.approx([f + 0.25 for f in plain], abs=1e-4)
+    assert auto == pytest.approx([f + height["z_shift"] for f in plain], abs=1e-4)
+    meta.sensor = "some_lidar"
+    assert main([*data, "--z-shift", "auto"]) == 1
+    assert "needs the model's sensor profile" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*data, "--z-shift", "high"])
+    assert "metres or 'auto'" in capsys.readouterr().err

@@ -24,9 +24,9 @@ from dadt_ros.dadt.experiments.report import aggregate, compare
 from dadt_ros.dadt.experiments.runner import run_experiments, write_report
 from dadt_ros.dadt.experiments.targets import real_split
 from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
-from dadt_ros.sim import get_profile
 from dadt_ros.models.checkpoint import save_checkpoint
 from dadt_ros.models.detector import build_detector
+from dadt_ros.sim import get_profile
 from dadt_ros.train.synthetic import tiny_model_config
 
 

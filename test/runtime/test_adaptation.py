@@ -130,9 +130,9 @@ def test_config_refuses_bad_values_with_one_clear_error():
 
 
 def test_plbg_selections_match_the_tuners():
-    from dadt_ros.dadt.tuner import FinetuneConfig
     from dadt_ros.dadt.tuner import PLBG_SELECTIONS as TUNER_SELECTIONS
     from dadt_ros.dadt.tuner import TEACHER_HEIGHTS as TUNER_HEIGHTS
+    from dadt_ros.dadt.tuner import FinetuneConfig
     from dadt_ros.runtime.adaptation import PLBG_SELECTIONS, TEACHER_HEIGHTS
 
     assert PLBG_SELECTIONS == TUNER_SELECTIONS and TEACHER_HEIGHTS == TUNER_HEIGHTS
