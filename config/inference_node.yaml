@@ -17,6 +17,10 @@
     max_points: 2000000
     # torch CPU threads; 1 leaves the other cores to the sensor driver and DDS.
     torch_threads: 1
+    # Metres added to each cloud's z for the model (and taken off its boxes): this LiDAR's
+    # height above the road minus the model's training sensor's (shipped model: Pandar40, 1.6 m).
+    # `dadt eval --data ROOT --z-shift auto` estimates it from labelled frames.
+    z_shift: 0.0
     # frame_id of the outputs; "" keeps each cloud's own.
     frame_id_override: ""
     # Intensity scaling to the model's 0..1: unit (as is), byte (0..255 counts), tanh.

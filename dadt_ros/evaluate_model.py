@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from dadt_ros.beams.mounting import HeightShiftedModel
 from dadt_ros.boxes import CLASS_NAMES
 from dadt_ros.data.frame import Detections, LabelledFrame
 from dadt_ros.data.kitti import (
@@ -375,32 +376,6 @@ def evaluate_model(
     result["seconds"] = seconds
     result["frames_per_s"] = len(gt_frames) / max(seconds, 1e-9)
     return result
-
-
-class HeightShiftedModel:
-    """``model`` fed clouds moved up by ``z_shift`` metres, its boxes moved back: the scene as a
-    sensor ``z_shift`` lower would see it (e.g. a Waymo-64 cloud, 2.18 m up, given to a model
-    trained on a Pandar40 at 1.6 m: 0.58)."""
-
-    def __init__(self, model: PointDetector, z_shift: float) -> None:
-        self.model = model
-        self.z_shift = float(z_shift)
-        self.class_names = getattr(model, "class_names", CLASS_NAMES)
-
-    def predict(
-        self, points_list: list[np.ndarray], score_threshold: float | None = None
-    ) -> list[Detections]:
-        moved = []
-        for points in points_list:
-            points = np.array(points, dtype=np.float32, copy=True)
-            points[:, 2] += self.z_shift
-            moved.append(points)
-        out = []
-        for det in self.model.predict(moved, score_threshold=score_threshold):
-            boxes = np.array(det.boxes, dtype=np.float64, copy=True)
-            boxes[:, 2] -= self.z_shift
-            out.append(dataclasses.replace(det, boxes=boxes))
-        return out
 
 
 def low_beam_frames(

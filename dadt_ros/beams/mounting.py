@@ -3,16 +3,21 @@
 A detector learns the height of the road below its sensor: the shipped model, pre-trained on a
 Pandar40 mounted 1.6 m up, scores Car 3D AP 1.6 on a Waymo-64 mounted 2.18 m up but BEV AP 41
 (docs/results/session3.md). DADT's teacher is meant to see the target scene as the source
-sensor would; :func:`estimate_mount_height` gives the height to shift its cloud by.
+sensor would; :func:`estimate_mount_height` gives the height to shift its cloud by, and
+:class:`HeightShiftedModel` runs a model on clouds seen from another height.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 
 from dadt_ros.beams.spherical import BeamError
+from dadt_ros.boxes import CLASS_NAMES
+from dadt_ros.data.frame import Detections
 
 #: The road is looked for between these horizontal ranges (m): near enough that slopes and
 #: curvature move it little, far enough to leave the car's own body out.
@@ -55,3 +60,29 @@ def estimate_mount_height(clouds: Iterable[np.ndarray]) -> float:
     if not heights:
         raise BeamError("no cloud shows enough road near the sensor to estimate its height")
     return float(np.median(heights))
+
+
+class HeightShiftedModel:
+    """``model`` fed clouds moved up by ``z_shift`` metres, its boxes moved back: the scene as a
+    sensor ``z_shift`` lower would see it (e.g. a Waymo-64 cloud, 2.18 m up, given to a model
+    trained on a Pandar40 at 1.6 m: 0.58)."""
+
+    def __init__(self, model: Any, z_shift: float) -> None:
+        self.model = model
+        self.z_shift = float(z_shift)
+        self.class_names = getattr(model, "class_names", CLASS_NAMES)
+
+    def predict(
+        self, points_list: list[np.ndarray], score_threshold: float | None = None
+    ) -> list[Detections]:
+        moved = []
+        for points in points_list:
+            points = np.array(points, dtype=np.float32, copy=True)
+            points[:, 2] += self.z_shift
+            moved.append(points)
+        out = []
+        for det in self.model.predict(moved, score_threshold=score_threshold):
+            boxes = np.array(det.boxes, dtype=np.float64, copy=True)
+            boxes[:, 2] -= self.z_shift
+            out.append(dataclasses.replace(det, boxes=boxes))
+        return out

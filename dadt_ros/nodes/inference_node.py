@@ -41,6 +41,7 @@ from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection3DArray
 from visualization_msgs.msg import MarkerArray
 
+from dadt_ros.beams.mounting import HeightShiftedModel
 from dadt_ros.data.frame import Detections
 from dadt_ros.models.checkpoint import CheckpointError
 from dadt_ros.nodes.lifecycle import parameter_descriptor
@@ -101,6 +102,15 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         parameter_descriptor("Clouds with more points are rejected", int_range=(1, 100_000_000)),
     ),
     "torch_threads": (1, parameter_descriptor("CPU threads torch may use", int_range=(1, 256))),
+    "z_shift": (
+        0.0,
+        parameter_descriptor(
+            "Metres added to every cloud's z before the model and taken off its boxes: this "
+            "LiDAR's height above the road minus the model's training sensor's (0.58 for a "
+            "Waymo-64 under the shipped Pandar40 model; `dadt eval --z-shift auto` estimates it)",
+            float_range=(-5.0, 5.0),
+        ),
+    ),
     "frame_id_override": ("", parameter_descriptor("frame_id of the outputs; '' keeps the cloud's")),
     "intensity_mode": (
         "unit",
@@ -224,6 +234,8 @@ class InferenceNode(Node):
 
     def _infer(self, model: Any, frame: CloudFrame) -> Detections:
         threshold = float(self.get_parameter("score_threshold").value)
+        if self.config["z_shift"]:
+            model = HeightShiftedModel(model, self.config["z_shift"])
         return model.predict([frame.points], threshold)[0]
 
     def _publish(self, frame: CloudFrame, detections: Detections, version: str) -> None:

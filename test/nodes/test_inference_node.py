@@ -376,6 +376,29 @@ def test_services_reload_and_rollback_then_sigterm_exits_0(ros_domain, tmp_path,
     assert values["updates_accepted"] == "2" and values["swaps"] == "3"  # update, reload, rollback
 
 
+def test_z_shift_shows_the_model_the_cloud_from_another_height(ros_domain, checkpoint_v1):
+    from dadt_ros.beams.mounting import HeightShiftedModel
+    from dadt_ros.models import load_checkpoint
+
+    model, _ = load_checkpoint(checkpoint_v1)
+    with torch.no_grad():
+        expected = HeightShiftedModel(model, 0.5).predict([POINTS.copy()], 0.0)[0]
+        plain = model.predict([POINTS.copy()], 0.0)[0]
+    assert len(expected.boxes) and not np.allclose(
+        np.sort(expected.boxes[:, 2]), np.sort(plain.boxes[:, 2]) - 0.5, atol=1e-3
+    )  # the model itself saw a different cloud, not only boxes moved
+    with collecting(TOPICS) as collector:
+        with ros_process(node_argv(checkpoint_v1, "z_shift:=0.5"), ready="ready: serving v1"):
+            source = CloudSource(collector)
+            source.warm_up()
+            (stamp,) = source.stream(1)
+            source.wait_all()
+    msg = next(m.msg for m in collector.messages(DETECTIONS) if stamp_to_ns(m.msg.header.stamp) == stamp)
+    got = np.array([[d.bbox.center.position.x, d.bbox.center.position.y, d.bbox.center.position.z] for d in msg.detections])
+    order = np.lexsort(expected.boxes[:, :2].T[::-1])
+    np.testing.assert_allclose(got[np.lexsort(got[:, :2].T[::-1])], expected.boxes[order, :3], atol=0.02)
+
+
 def test_bad_parameters_exit_1_with_a_clear_error(ros_domain, checkpoint_v1, tmp_path):
     with ros_process(node_argv(checkpoint_v1, "intensity_mode:=raw"), expect_code=1) as node:
         assert node.wait(20) == 1
