@@ -24,7 +24,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from dadt_ros.beams.mounting import HeightShiftedModel
 from dadt_ros.boxes import CLASS_NAMES
 from dadt_ros.data.frame import Detections, LabelledFrame
 from dadt_ros.data.kitti import (
