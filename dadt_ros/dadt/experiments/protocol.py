@@ -88,7 +88,7 @@ class Protocol:
     lambda_frames: int = 64
     #: The teacher-height study: these targets, at these frame counts on the simulated ones
     #: (the real one at its own), in this order (the first ones matter most).
-    height_targets: tuple[str, ...] = ("sim_waymo", "real_kitti", "sim_kitti")
+    height_targets: tuple[str, ...] = ("sim_waymo", "real_kitti")
     height_frames: tuple[int, ...] = (32, 96)
     continual_a: str = "sim_waymo"
     continual_b: str = "sim_kitti"
