@@ -129,7 +129,25 @@ def card_markdown(summary: dict[str, Any], domains: dict[str, Any]) -> str:
             f"{_fmt(ceiling['Car']['3d_r40']['moderate'])} (moderate) for perfect detections.",
         ]
     lines += ["", "Source validation after each epoch: `val_curve.json` of the pre-training run."]
+    lines += ["", *mounting_note(plan["sensor"])]
     return "\n".join(lines) + "\n"
+
+
+def mounting_note(sensor: str) -> list[str]:
+    """How high the training sensor sat, and how to serve the model from another height."""
+    from dadt_ros.sim.profiles import PROFILES
+
+    height = PROFILES[sensor].mount_height
+    return [
+        "## Mounting height",
+        "",
+        f"The model learnt the road {height:g} m below its sensor (the `{sensor}` profile). "
+        "For a LiDAR mounted elsewhere, move each cloud up by the height difference before the "
+        "model and its boxes back down: the inference node's `z_shift` parameter, or "
+        "`dadt eval --z-shift M|auto` (auto estimates the data's height from its road points). "
+        "`docs/results/session3.md` measures what that recovers on the simulated and real "
+        "targets.",
+    ]
 
 
 def write_card(summary_path: str | Path, checkpoint: str | Path, out: str | Path) -> dict[str, Any]:

@@ -24,3 +24,4 @@ def test_card_lists_every_domain_with_its_numbers():
     assert "| source_val: src | 200 | 41.2 (51.2) | - |" in text
     assert "caps AP at 55.0" in text and "skipped: no data" in text
     assert "30.0 min" in text
+    assert "the road 1.6 m below its sensor (the `pandar40` profile)" in text

@@ -227,6 +227,11 @@ def protocol_rows(protocol: Protocol) -> list[tuple[str, str]]:
         ("ablation", f"{p.ablation_target}, {p.ablation_frames} frames"),
         ("lambdas", f"{p.lambda_target}, {p.lambda_frames} frames, lambda 1 / 0.3 / 0.1"),
         (
+            "height",
+            f"{', '.join(p.height_targets)}; sim frames {p.height_frames}; teacher moved to the "
+            "source sensor's mounting height (target's estimated from the finetune frames)",
+        ),
+        (
             "continual",
             f"A {p.continual_a} -> B {p.continual_b}, {p.continual_frames} frames, "
             f"EMA {p.continual_ema}",
