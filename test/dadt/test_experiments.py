@@ -100,6 +100,10 @@ def test_quick_run_writes_every_experiments_cells(quick_run):
     assert height["spec"]["teacher_height"] == "align" and height["reused_from"] is None
     assert height["finetune"]["teacher_z_shift"] == pytest.approx(get_profile("vlp16").mount_height - 1.6, abs=0.1)
     assert cells["height__real_kitti__dadt__n2__s0"]["reused_from"] == "real__real_kitti__dadt__n2__s0"
+    shifted = cells["height__sim_waymo__direct_height__n0__s0"]
+    assert shifted["finetune"] is None and shifted["reused_from"] is None
+    assert shifted["eval_z_shift"] == pytest.approx(get_profile("vlp16").mount_height - 1.6, abs=0.1)
+    assert cells["height__sim_waymo__direct_source__n0__s0"]["reused_from"] == "table1__sim_waymo__direct_source__n0__s0"
     # the lambda rows finetune with the smaller weights; lambda 1 is table1's cell, copied
     small = cells["lambdas__sim_kitti__dadt_lambda_0.1__n2__s0"]
     assert small["spec"]["lambda_o"] == small["spec"]["lambda_c"] == 0.1

@@ -374,6 +374,17 @@ class CellRunner:
             fov_deg=None if target.fov_only else -1.0,
         )
 
+    def height_shifted(self, model: Any, sensor: str, spec: CellSpec) -> tuple[Any, float]:
+        """``model`` fed clouds moved by the target's mounting height (estimated from its pool
+        frames, never the evaluation frames) minus ``sensor``'s profile height."""
+        from dadt_ros.beams.mounting import HeightShiftedModel, estimate_mount_height
+        from dadt_ros.sim.profiles import PROFILES
+
+        pool = self.pool(spec)
+        target_height = estimate_mount_height(pool[i].points for i in range(len(pool)))
+        shift = target_height - PROFILES[sensor].mount_height
+        return HeightShiftedModel(model, shift), shift
+
     def compute(self, spec: CellSpec, spec_id: str) -> dict[str, Any]:
         from dadt_ros.dadt import tuner
         from dadt_ros.models.checkpoint import load_checkpoint
@@ -403,6 +414,8 @@ class CellRunner:
         if spec.method is None:
             model = init[0]
             checkpoint = None
+            if spec.teacher_height == "align":  # the model shown the clouds from its own height
+                model, cell["eval_z_shift"] = self.height_shifted(model, init[1].sensor, spec)
         else:
             train, val, pseudo, pseudo_stats = self.training_frames(spec)
             labelled = [*train, *val]

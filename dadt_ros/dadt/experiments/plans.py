@@ -118,10 +118,30 @@ def height_settings(protocol: Protocol) -> list[tuple[str, int]]:
     return out
 
 
+def height_direct_specs(protocol: Protocol, name: str) -> list[CellSpec]:
+    """The source model on ``name`` as it is (table1's / real's cell) and with every cloud
+    moved to its own sensor's height (the shift estimated from the pool frames)."""
+    seed = protocol.seeds[0]
+    shifted = CellSpec(
+        "height",
+        name,
+        "direct_height",
+        0,
+        seed,
+        None,
+        (name,),
+        teacher_height="align",
+        label="source model, clouds moved to its sensor's height",
+    )
+    return [direct_spec(protocol, "height", name), shifted]
+
+
 def plan_height(protocol: Protocol) -> list[CellSpec]:
     """DADT with the teacher's cloud shifted to the source sensor's mounting height, against
-    table1's (and real's) vanilla and DADT cells on the same frames."""
-    return [
+    table1's (and real's) vanilla and DADT cells on the same frames; and the source model with
+    and without the same shift."""
+    direct = [s for name in protocol.height_targets for s in height_direct_specs(protocol, name)]
+    return direct + [
         variant_spec("height", name, variant, frames, seed, label=label)
         for name, frames in height_settings(protocol)
         for seed in protocol.seeds

@@ -28,6 +28,7 @@ from dadt_ros.dadt.experiments.plans import (
     LAMBDA_ROWS,
     SEMI_ROWS,
     continual_specs,
+    height_direct_specs,
     height_settings,
     plan_ablation,
     plan_continual,
@@ -525,6 +526,32 @@ def section_height(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) 
     ]
     section.table("DADT by teacher height, mean ± std over seeds", header, rows)
     section.add(honesty("DADT with the teacher at the source's height", gaps))
+    direct_rows = []
+    for name in protocol.height_targets:
+        metrics = target_metrics(protocol.target(name))
+        plain, shifted = height_direct_specs(protocol, name)
+        cell = cells.get(shifted.key)
+        shift = None if cell is None else cell.get("eval_z_shift")
+        direct_rows.append(
+            [
+                name,
+                METRIC_NAMES[metrics.primary],
+                stat_text([plain], cells, name, metrics.primary),
+                stat_text([shifted], cells, name, metrics.primary),
+                "-" if shift is None else f"{shift:+.3f} m",
+            ]
+        )
+        section.data[f"{name}/direct"] = {
+            "as_is": value(cells.get(plain.key), name, metrics.primary),
+            "height_aligned": value(cell, name, metrics.primary),
+            "z_shift": shift,
+        }
+    section.table(
+        "The source model without finetuning, as is and with the clouds moved to its sensor's "
+        "height",
+        ["target", "metric", "as is", "height aligned", "shift"],
+        direct_rows,
+    )
     return section
 
 
