@@ -37,8 +37,10 @@ METHODS = ("vanilla", "dadt")
 PLBG_SELECTIONS = ("auto", "match", "even")
 #: Teacher height: ``align`` shifts the teacher's cloud so the road lies as far below it as
 #: below the source sensor (the target's height estimated from the frames unless given, the
-#: source's from its sensor profile); ``off`` (the paper) leaves it where the target sensor is.
-TEACHER_HEIGHTS = ("off", "align")
+#: source's from its sensor profile); ``off`` (the paper) leaves it where the target sensor is;
+#: ``auto`` is ``align`` where the source sensor has a profile and the frames show a road, else
+#: ``off``.
+TEACHER_HEIGHTS = ("auto", "align", "off")
 
 
 @dataclass
@@ -156,14 +158,18 @@ def source_elevations(config: FinetuneConfig, checkpoint_sensor: str) -> tuple[f
 def teacher_z_shift(
     config: FinetuneConfig, frames: Sequence[LabelledFrame], checkpoint_sensor: str
 ) -> float:
-    """Metres to add to the teacher's z (0 unless DADT with ``teacher_height="align"``): the
-    target sensor's height above the road minus the source sensor's."""
+    """Metres to add to the teacher's z (0 unless DADT with ``teacher_height`` align, or auto
+    where it can): the target sensor's height above the road minus the source sensor's."""
     if config.method != "dadt" or config.teacher_height == "off":
         return 0.0
+    from dadt_ros.beams import BeamError
     from dadt_ros.beams.mounting import estimate_mount_height
     from dadt_ros.sim.profiles import PROFILES
 
     sensor = config.source_sensor or checkpoint_sensor
+    auto = config.teacher_height == "auto"
+    if sensor not in PROFILES and auto:
+        return 0.0
     if sensor not in PROFILES:
         raise ValueError(
             f"teacher_height 'align' needs the source sensor's mounting height, but {sensor!r} "
@@ -171,7 +177,12 @@ def teacher_z_shift(
         )
     target = config.target_mount_height
     if target is None:
-        target = estimate_mount_height(f.points for f in frames)
+        try:
+            target = estimate_mount_height(f.points for f in frames)
+        except BeamError:
+            if auto:  # no road to measure (e.g. indoors): leave the teacher where it is
+                return 0.0
+            raise
     return float(target - PROFILES[sensor].mount_height)
 
 

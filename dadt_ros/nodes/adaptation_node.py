@@ -121,7 +121,8 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         "off",
         parameter_descriptor(
             "DADT teacher height: align (the teacher's cloud moved so the road lies as far "
-            "below it as below the source sensor), off (the paper)",
+            "below it as below the source sensor), off (the paper), auto (align where the "
+            "source sensor has a profile and the clouds show a road)",
             choices=TEACHER_HEIGHTS,
         ),
     ),

@@ -43,7 +43,7 @@ METHODS: tuple[str, ...] = ("dadt", "vanilla")
 METRICS: tuple[str, ...] = ("kitti", "waymo")
 # The tuner's PLBG selections (dadt_ros.dadt.tuner.PLBG_SELECTIONS; that module needs torch).
 PLBG_SELECTIONS: tuple[str, ...] = ("auto", "match", "even")
-TEACHER_HEIGHTS: tuple[str, ...] = ("off", "align")  # dadt_ros.dadt.tuner.TEACHER_HEIGHTS
+TEACHER_HEIGHTS: tuple[str, ...] = ("auto", "align", "off")  # dadt_ros.dadt.tuner's
 STATE_FILE = "state.json"
 JOB_FILE = "job.json"
 OUTCOME_FILE = "outcome.json"

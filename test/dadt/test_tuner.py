@@ -129,7 +129,7 @@ def test_teacher_height_align_shifts_only_the_teachers_cloud(pretrained, target_
     from dadt_ros.sim.profiles import PROFILES
 
     frames = target_frames[:2]
-    off = FinetuneConfig(method="dadt")
+    off = FinetuneConfig(method="dadt", teacher_height="off")
     assert teacher_z_shift(off, frames, "vlp16") == 0.0
     assert teacher_z_shift(FinetuneConfig(method="vanilla", teacher_height="align"), frames, "vlp16") == 0.0
     given = FinetuneConfig(method="dadt", teacher_height="align", target_mount_height=2.0)
@@ -139,6 +139,16 @@ def test_teacher_height_align_shifts_only_the_teachers_cloud(pretrained, target_
     assert estimated == pytest.approx(1.84 - 1.8, abs=0.06)
     with pytest.raises(ValueError, match="mounting height"):
         teacher_z_shift(FinetuneConfig(method="dadt", teacher_height="align"), frames, "some_lidar")
+    # auto: align where it can, else leave the teacher alone
+    auto = FinetuneConfig(method="dadt", teacher_height="auto")
+    assert teacher_z_shift(auto, frames, "vlp16") == pytest.approx(estimated)
+    assert teacher_z_shift(auto, frames, "some_lidar") == 0.0
+    roadless = [f.select(np.ones(len(f.boxes), dtype=bool)) for f in frames]
+    for f in roadless:
+        f.points = f.points[f.points[:, 2] > 0.0]  # nothing below the sensor
+    assert teacher_z_shift(auto, roadless, "vlp16") == 0.0
+    with pytest.raises(ValueError, match="road"):
+        teacher_z_shift(FinetuneConfig(method="dadt", teacher_height="align"), roadless, "vlp16")
     with pytest.raises(ValueError, match="teacher_height"):
         FinetuneConfig(teacher_height="up")
     with pytest.raises(ValueError, match="target_mount_height"):
