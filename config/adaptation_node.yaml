@@ -35,9 +35,10 @@
     # even: source_beams evenly spaced (the paper); auto: match for a known sensor profile.
     plbg_select: auto
     # align: DADT's teacher also sees the cloud from the source sensor's mounting height (the
-    # road as far below it as below the source); off: as the paper. target_mount_height is this
-    # LiDAR's height above the road in m (0 = estimated from the buffered clouds).
-    teacher_height: "off"
+    # road as far below it as below the source); off: as the paper; auto: align where the source
+    # sensor has a profile and the clouds show a road. target_mount_height is this LiDAR's
+    # height above the road in m (0 = estimated from the buffered clouds).
+    teacher_height: auto
     target_mount_height: 0.0
     steps: 200
     batch_size: 4

@@ -50,10 +50,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--teacher-height",
         choices=["auto", "align", "off"],
-        default="off",
+        default="auto",
         help="align: shift the teacher's cloud so the road lies as far below it as below the "
-        "source sensor (its profile's mounting height); off (default, the paper): leave it; "
-        "auto: align where the source sensor has a profile and the frames show a road",
+        "source sensor (its profile's mounting height); off: leave it (the paper); auto "
+        "(default): align where the source sensor has a profile and the frames show a road",
     )
     parser.add_argument(
         "--target-mount-height",

@@ -38,8 +38,8 @@ PLBG_SELECTIONS = ("auto", "match", "even")
 #: Teacher height: ``align`` shifts the teacher's cloud so the road lies as far below it as
 #: below the source sensor (the target's height estimated from the frames unless given, the
 #: source's from its sensor profile); ``off`` (the paper) leaves it where the target sensor is;
-#: ``auto`` is ``align`` where the source sensor has a profile and the frames show a road, else
-#: ``off``.
+#: ``auto`` (default) is ``align`` where the source sensor has a profile and the frames show a
+#: road, else ``off``. docs/results/session3.md measures it.
 TEACHER_HEIGHTS = ("auto", "align", "off")
 
 
@@ -59,7 +59,7 @@ class FinetuneConfig:
     source_beams: int = 40
     plbg_select: str = "auto"
     source_sensor: str | None = None  # None: the checkpoint's sensor (its elevation table)
-    teacher_height: str = "off"
+    teacher_height: str = "auto"
     target_mount_height: float | None = None  # None with "align": estimated from the frames
     steps: int = 400
     batch_size: int = 4

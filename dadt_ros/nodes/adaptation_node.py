@@ -118,7 +118,7 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         ),
     ),
     "teacher_height": (
-        "off",
+        "auto",
         parameter_descriptor(
             "DADT teacher height: align (the teacher's cloud moved so the road lies as far "
             "below it as below the source sensor), off (the paper), auto (align where the "

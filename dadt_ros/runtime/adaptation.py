@@ -69,7 +69,7 @@ class AdaptationConfig:
     source_beams: int = 40
     plbg: bool = True
     plbg_select: str = "auto"
-    teacher_height: str = "off"
+    teacher_height: str = "auto"
     target_mount_height: float = 0.0  # m above the road; 0: estimated from the frames
     steps: int = 200
     batch_size: int = 4

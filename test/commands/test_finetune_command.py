@@ -46,6 +46,9 @@ def test_teacher_height_without_a_known_source_sensor_is_one_clear_error(hdl32_r
     # the tiny model's sensor has no profile: PLBG falls back to even beams, the height cannot
     assert _finetune(hdl32_root, tiny, tmp_path / "t.pt", "--teacher-height", "align", "--source-beams", "16") == 1
     assert "needs the source sensor's mounting height" in capsys.readouterr().err
+    # the default, auto, then leaves the teacher where it is instead
+    assert _finetune(hdl32_root, tiny, tmp_path / "t.pt", "--source-beams", "16") == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["teacher_z_shift"] == 0.0
     with pytest.raises(SystemExit):
         _finetune(hdl32_root, tiny, tmp_path / "t.pt", "--target-mount-height", "-1")
     assert "--target-mount-height" in capsys.readouterr().err
