@@ -509,6 +509,7 @@ def section_height(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) 
                     METRIC_NAMES[metrics.primary],
                     stat_text(members, cells, name, metrics.primary),
                     "-" if variant == "vanilla" else f"{vs_vanilla.text()} ({vs_vanilla.verdict()})",
+                    "-" if variant == "vanilla" else vs_vanilla.wins_text(),
                     vs_dadt.text() if variant == "dadt_height" else "-",
                     f"{shift.text()} m" if variant == "dadt_height" and shift.mean is not None else "-",
                 ]
@@ -521,6 +522,7 @@ def section_height(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) 
         "metric",
         "mean ± std",
         "vs vanilla (> std?)",
+        "wins vs vanilla (paired seeds)",
         "vs DADT",
         "teacher z shift",
     ]
