@@ -110,14 +110,8 @@ def format_table(result: dict) -> str:
 
 
 def handler(args: argparse.Namespace) -> int:
-    from dadt_ros.beams.mounting import estimate_mount_height
-    from dadt_ros.evaluate_model import (
-        HeightShiftedModel,
-        evaluate_model,
-        load_frames,
-        load_model,
-        low_beam_frames,
-    )
+    from dadt_ros.beams.mounting import HeightShiftedModel, estimate_mount_height
+    from dadt_ros.evaluate_model import evaluate_model, load_frames, load_model, low_beam_frames
     from dadt_ros.models.pretrained import default_checkpoint_path
     from dadt_ros.sim.profiles import PROFILES
 

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from dadt_ros import evaluate_model as core
+from dadt_ros.beams.mounting import HeightShiftedModel
 from dadt_ros.boxes import CLASS_NAMES
 from dadt_ros.cli import main
 from dadt_ros.commands.eval import format_table
@@ -251,10 +252,10 @@ class RecordingModel(CountingModel):
 def test_height_shifted_model_moves_clouds_up_and_boxes_back():
     inner = RecordingModel()
     cloud = np.array([[5.0, 0.0, -2.0, 0.1], [6.0, 1.0, -1.0, 0.2]], np.float32)
-    (det,) = core.HeightShiftedModel(inner, 0.5).predict([cloud])
+    (det,) = HeightShiftedModel(inner, 0.5).predict([cloud])
     assert inner.floors[0] == pytest.approx(-2.0 + 0.5 + 0.01, abs=0.02)
     assert det.boxes[0, 2] == pytest.approx(-0.5) and cloud[0, 2] == -2.0  # the input is kept
-    assert core.HeightShiftedModel(inner, 0.5).class_names == CLASS_NAMES
+    assert HeightShiftedModel(inner, 0.5).class_names == CLASS_NAMES
 
 
 def test_eval_z_shift_given_or_estimated(hdl64_root, tmp_path, capsys, monkeypatch):
