@@ -564,13 +564,17 @@ def section_continual(protocol: Protocol, cells: Cells, out_dir: Path, info: dic
     a, b = protocol.continual_a, protocol.continual_b
     a_metric = target_metrics(protocol.target(a)).primary
     steps_kept = protocol.continual_ema**protocol.steps
+    warm = min(protocol.continual_ema, (1 + protocol.steps) / (10 + protocol.steps))
     section.add(
         f"A = {a}, B = {b}, {protocol.continual_frames} frames each; EMA decay "
         f"{protocol.continual_ema} in both stages; the B stage of A->B keeps A's head. Columns "
         f"for B: Car 3D AP R40 per difficulty and the class mean; for A: {a_metric} (forgetting)."
-        f" Note: after {protocol.steps} steps an EMA of decay {protocol.continual_ema} still "
-        f"holds {100 * steps_kept:.0f} % of its starting weights (the tuner's EMA has no "
-        "warm-up), which handicaps every EMA row when the step budget is small."
+        f" Note: the tuner's EMA warms up (decay min({protocol.continual_ema}, (1 + t) / "
+        f"(10 + t)) at step t), so by step {protocol.steps} its decay is {warm:.3f}: it follows "
+        "the last few dozen steps, and in the B stage it does not keep A's weights (the "
+        f"forgetting column). Without the warm-up it would still hold {100 * steps_kept:.0f} % "
+        "of its starting weights and barely learn B: at this step budget neither is the "
+        "paper's slow EMA."
     )
     header = [
         "row",
