@@ -51,8 +51,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=z_shift,
         metavar="M|auto",
         help="move every cloud up by M metres before the model and its boxes back down: the "
-        "scene as seen from M m lower. auto: the model's sensor profile's mounting height minus "
-        "the data's, estimated from its road points (DADT's --teacher-height align)",
+        "scene as seen from M m lower. auto: the data's mounting height (estimated from its "
+        "road points) minus the model's sensor profile's (DADT's --teacher-height align)",
     )
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
     parser.set_defaults(func=handler)
