@@ -23,6 +23,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -344,7 +345,7 @@ class _Run:
     stop_reason: tuple[str, str] | None = None  # (status, reason) when the parent ends it
 
 
-def _sha256_file(path: Path) -> str:
+def file_sha256(path: Path) -> str:
     digest = hashlib.sha256()
     with path.open("rb") as file:
         for block in iter(lambda: file.read(1 << 20), b""):
@@ -409,7 +410,7 @@ class AdaptationManager:
 
     def _load_state(self) -> dict[str, Any]:
         path = self.state_dir / STATE_FILE
-        root = {"path": str(self.base_checkpoint), "sha256": _sha256_file(self.base_checkpoint)}
+        root = {"path": str(self.base_checkpoint), "sha256": file_sha256(self.base_checkpoint)}
         state: dict[str, Any] = {
             "next_run": 1,
             "frames_at_last_run": 0,
@@ -673,15 +674,17 @@ class AdaptationManager:
         if run.stop_reason is not None:  # asked to stop just as it ended
             return RunOutcome(run.run, run.version, *run.stop_reason)
         outcome_path = run.directory / OUTCOME_FILE
-        if not outcome_path.exists():
+        # A worker that did not exit 0 (killed, out of memory, crashed) is not trusted, even if
+        # it left a result: whatever it wrote last may be incomplete.
+        if process.returncode != 0 or not outcome_path.exists():
             tail = _tail(run.directory / WORKER_LOG)
             return RunOutcome(
-                run.run,
-                run.version,
-                "failed",
-                f"worker exited with code {process.returncode} and no result: {tail}",
+                run.run, run.version, "failed", f"{_exit_reason(process.returncode)}: {tail}"
             )
-        result = json.loads(outcome_path.read_text(encoding="utf-8"))
+        try:
+            result = json.loads(outcome_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            return RunOutcome(run.run, run.version, "failed", f"unreadable worker result: {exc}")
         outcome = RunOutcome(
             run.run,
             run.version,
@@ -707,11 +710,44 @@ class AdaptationManager:
         outcome.status = "accepted" if decision.accepted else "rejected"
         outcome.reason = decision.reason
         if decision.accepted:
+            checkpoint = Path(result["checkpoint"])
+            problem = _checkpoint_problem(checkpoint, result.get("checkpoint_sha256"))
+            if problem is not None:
+                outcome.status, outcome.reason = "failed", problem
+                return outcome
             target = self.state_dir / "published" / f"{run.version}.pt"
-            os.replace(result["checkpoint"], target)
+            os.replace(checkpoint, target)
             outcome.checkpoint = str(target)
-            outcome.sha256 = _sha256_file(target)
+            outcome.sha256 = file_sha256(target)
         return outcome
+
+
+def _exit_reason(code: int | None) -> str:
+    if code is not None and code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return f"worker killed by {name} before it finished"
+    if code == 0:
+        return "worker exited 0 without a result"
+    return f"worker exited with code {code} and no result"
+
+
+def _checkpoint_problem(path: Path, expected_sha256: str | None) -> str | None:
+    """Why the worker's checkpoint must not be published (missing, or not the bytes the worker
+    reported), or None."""
+    if not path.is_file():
+        return f"the worker's checkpoint {path.name} is missing"
+    if not expected_sha256:
+        return "the worker did not report its checkpoint's sha256"
+    actual = file_sha256(path)
+    if actual != expected_sha256:
+        return (
+            f"the worker's checkpoint has sha256 {actual[:12]}..., it reported "
+            f"{expected_sha256[:12]}... (changed or half-written)"
+        )
+    return None
 
 
 def _end(process: subprocess.Popen, grace_s: float = 5.0) -> None:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from dadt_ros.data.frame import LabelledFrame
-from dadt_ros.runtime.adaptation import OUTCOME_FILE, read_frames, write_json
+from dadt_ros.runtime.adaptation import OUTCOME_FILE, file_sha256, read_frames, write_json
 
 
 def checkpoint_score(checkpoint: str | Path, frames: Sequence[LabelledFrame], metric: str) -> float:
@@ -97,6 +97,9 @@ def _train(job: dict[str, Any]) -> dict[str, Any]:
         "base_version": base_version,
         "val_objects": _count_objects(val),
         "checkpoint": job["output"],
+        # The parent publishes only these bytes: a file changed or cut short after this point
+        # is refused.
+        "checkpoint_sha256": file_sha256(Path(job["output"])),
     }
 
 

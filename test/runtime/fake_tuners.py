@@ -7,6 +7,7 @@ returns a result whose checkpoint is a copy of the initial one.
 
 from __future__ import annotations
 
+import atexit
 import csv
 import os
 import shutil
@@ -83,3 +84,34 @@ def broken(init, frames, config, out_dir, *, val_frames=None, progress=True):
 def base_score(checkpoint, frames, metric) -> float:
     assert frames, "the base model must be scored on the held-out frames"
     return BASE_AP
+
+
+def exits_nonzero(init, frames, config, out_dir, *, val_frames=None, progress=True):
+    """The worker process dies mid-run with exit code 7, as a crash in native code would."""
+    _log(Path(out_dir), 1, grad_norm=3.0)
+    os._exit(7)
+
+
+def _published_name(out_dir) -> Path:
+    """The checkpoint the worker writes after training: ``<run dir>/<version>.pt``."""
+    run_dir = Path(out_dir).parent
+    return run_dir / f"{run_dir.name}.pt"
+
+
+def exits_nonzero_after_result(init, frames, config, out_dir, *, val_frames=None, progress=True):
+    """Trains well, then the worker exits 9 after writing its result (an at-exit failure)."""
+    atexit.register(os._exit, 9)
+    return better(init, frames, config, out_dir, val_frames=val_frames)
+
+
+def truncates_checkpoint(init, frames, config, out_dir, *, val_frames=None, progress=True):
+    """Trains well; after the worker has reported, its checkpoint is cut to half (a disk
+    fault or another writer), and the worker exits 0."""
+    target = _published_name(out_dir)
+
+    def cut() -> None:
+        data = target.read_bytes()
+        target.write_bytes(data[: len(data) // 2])
+
+    atexit.register(cut)
+    return better(init, frames, config, out_dir, val_frames=val_frames)
