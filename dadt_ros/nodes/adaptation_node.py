@@ -16,6 +16,7 @@ config/adaptation_node.yaml -p checkpoint:=model.pt``.
 from __future__ import annotations
 
 import array
+import errno
 import hashlib
 import json
 import sys
@@ -220,6 +221,7 @@ class AdaptationNode(Node):
         self._lock = threading.Lock()
         self.rejected_labels: Counter[str] = Counter()
         self.rejected_clouds: Counter[str] = Counter()
+        self.rejected_frames: Counter[str] = Counter()  # matched, but could not be persisted
         self.duplicates = 0
         self.acknowledged = 0
         self.updates_published = 0
@@ -254,6 +256,9 @@ class AdaptationNode(Node):
         log = self.get_logger()
         for note in self.manager.notes:
             log.warning(note)
+        if self.buffer.quarantined:
+            found = ", ".join(f"{n} {k}" for k, n in sorted(self.buffer.quarantined.items()))
+            log.warning(f"buffer: quarantined {found} to {self.buffer.directory / 'quarantine'}")
         published = self.manager.published()
         if published is not None:
             self._publish_update(published)  # for late joiners of this run of the node
@@ -345,7 +350,12 @@ class AdaptationNode(Node):
             ring=cloud.ring,
             stamp_ns=stamp,
         )
-        seq = self.buffer.add(with_ring_column(frame))
+        try:
+            seq = self.buffer.add(with_ring_column(frame))
+        except OSError as exc:  # e.g. ENOSPC: not acknowledged, the buffer is left as it was
+            reason = "disk_full" if exc.errno == errno.ENOSPC else "write_failed"
+            self._reject(self.rejected_frames, "frame", reason, f"stamp {stamp}: {exc}")
+            return
         self._buffered_stamps.add(stamp)
         if len(self._buffered_stamps) > 2 * self.buffer.capacity:
             self._buffered_stamps = set(self.buffer.stamps())
@@ -442,6 +452,8 @@ class AdaptationNode(Node):
                 duplicates=self.duplicates,
                 rejected_labels=dict(self.rejected_labels),
                 rejected_clouds=dict(self.rejected_clouds),
+                rejected_frames=dict(self.rejected_frames),
+                buffer_quarantined=dict(self.buffer.quarantined),
                 unmatched={"clouds": counts.expired_clouds, "labels": counts.expired_labels},
                 pending={"clouds": pending_clouds, "labels": pending_labels},
                 updates_published=self.updates_published,
@@ -474,6 +486,9 @@ class AdaptationNode(Node):
             "runs_interrupted": str(runs.get("interrupted", 0)),
             "labels_rejected": str(sum(status["rejected_labels"].values())),
             "clouds_rejected": str(sum(status["rejected_clouds"].values())),
+            "frames_rejected": str(sum(status["rejected_frames"].values())),
+            **{f"frames_rejected/{k}": str(n) for k, n in sorted(status["rejected_frames"].items())},
+            "buffer_quarantined": str(sum(status["buffer_quarantined"].values())),
             "unmatched_clouds": str(status["unmatched"]["clouds"]),
             "unmatched_labels": str(status["unmatched"]["labels"]),
             "updates_published": str(status["updates_published"]),
