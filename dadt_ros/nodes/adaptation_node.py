@@ -23,7 +23,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -455,6 +455,7 @@ class AdaptationNode(Node):
                 rejected_frames=dict(self.rejected_frames),
                 buffer_quarantined=dict(self.buffer.quarantined),
                 unmatched={"clouds": counts.expired_clouds, "labels": counts.expired_labels},
+                matcher=asdict(counts),
                 pending={"clouds": pending_clouds, "labels": pending_labels},
                 updates_published=self.updates_published,
                 val_fraction=self.config["val_fraction"],
