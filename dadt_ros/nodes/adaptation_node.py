@@ -33,6 +33,7 @@ from dadt_interfaces.msg import ModelUpdate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
@@ -251,7 +252,9 @@ class AdaptationNode(Node):
             callback_group=data,
         )
         self.create_service(Trigger, "~/adapt", self._on_adapt)
-        self.create_timer(STATUS_PERIOD_S, self.publish_status)
+        # Steady clock: with use_sim_time, status must go on when /clock stops or jumps back.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=steady)
 
         log = self.get_logger()
         for note in self.manager.notes:

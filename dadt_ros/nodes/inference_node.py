@@ -32,6 +32,7 @@ from dadt_interfaces.msg import ModelUpdate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
@@ -141,6 +142,7 @@ class InferenceNode(Node):
         self.latency = LatencyStats()
         self.slot = LatestSlot()
         self.dropped_points = 0
+        self.received = 0  # = processed + skipped + rejected + errors (+ 1 waiting or running)
         self.rejected: Counter[str] = Counter()
         self._counts_lock = threading.Lock()
         self._warned_at: dict[str, float] = {}
@@ -164,7 +166,9 @@ class InferenceNode(Node):
         services = MutuallyExclusiveCallbackGroup()
         self.create_service(Trigger, "~/reload", self._on_reload, callback_group=services)
         self.create_service(Trigger, "~/rollback", self._on_rollback, callback_group=services)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        # Steady clock: with use_sim_time, diagnostics go on when /clock stops or jumps back.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=steady)
 
         self.worker = InferenceWorker(
             self.holder,
@@ -208,6 +212,8 @@ class InferenceNode(Node):
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         received_at = time.monotonic()
+        with self._counts_lock:
+            self.received += 1
         # Count from the header first: a huge cloud is refused before its payload is touched.
         num_points = int(msg.height) * int(msg.width)
         if num_points > self.config["max_points"]:
@@ -362,6 +368,7 @@ class InferenceNode(Node):
                 "model_version": self.holder.current()[1],
                 "latency_p50_ms": f"{latency['p50_ms']:.2f}",
                 "latency_p95_ms": f"{latency['p95_ms']:.2f}",
+                "received": str(self.received),
                 "processed": str(self.worker.processed),
                 "skipped": str(self.slot.skipped),
                 "rejected": str(sum(rejected.values())),

@@ -189,7 +189,8 @@ class FrameBuffer:
                 seen.pop(seq, None)
             else:
                 seen[seq] = entry
-        self.quarantined["garbled_index_line"] += len(garbled)
+        if garbled:
+            self.quarantined["garbled_index_line"] += len(garbled)
         entries = []
         for seq in sorted(seen):
             entry = seen[seq]
