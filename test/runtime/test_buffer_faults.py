@@ -9,23 +9,12 @@ import errno
 import os
 from pathlib import Path
 
-import numpy as np
 import pytest
+from test_frame_buffer import _frame
 
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.runtime import frame_buffer
 from dadt_ros.runtime.frame_buffer import QUARANTINE, FrameBuffer
-
-
-def _frame(i: int) -> LabelledFrame:
-    rng = np.random.default_rng(i)
-    return LabelledFrame(
-        f"f{i}",
-        rng.normal(size=(50, 4)).astype(np.float32),
-        boxes=rng.normal(size=(2, 7)),
-        names=["Car", "Cyclist"],
-        stamp_ns=(i + 1) * 100_000_000,
-    )
 
 
 def _disk_full(*_args, **_kwargs):
@@ -102,8 +91,8 @@ def test_disk_full_while_evicting_keeps_the_new_frame(tmp_path, monkeypatch):
         assert buffer.add(_frame(2)) == 2  # acknowledged: its file and line are on disk
     assert len(buffer) == 3  # over capacity until an eviction can be written
     buffer.add(_frame(3))
-    assert buffer.stamps() == [300_000_000, 400_000_000]
-    assert FrameBuffer(tmp_path, capacity=2).stamps() == [300_000_000, 400_000_000]
+    assert buffer.stamps() == [200_000_000, 300_000_000]
+    assert FrameBuffer(tmp_path, capacity=2).stamps() == [200_000_000, 300_000_000]
 
 
 def test_corrupt_buffer_on_restart_is_quarantined_and_counted_once(tmp_path):
@@ -151,5 +140,5 @@ def test_the_sequence_survives_an_index_rewritten_after_eviction(tmp_path):
     reopened = FrameBuffer(tmp_path, capacity=2)  # rewrites the index: evictions dropped
     assert len(_index_lines(tmp_path)) == 2
     assert reopened.total_added == 5 and reopened.add(_frame(5)) == 5
-    assert FrameBuffer(tmp_path, capacity=1).stamps() == [600_000_000]
+    assert FrameBuffer(tmp_path, capacity=1).stamps() == [500_000_000]
     assert FrameBuffer(tmp_path, capacity=1).total_added == 6
