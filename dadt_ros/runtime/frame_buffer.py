@@ -70,6 +70,21 @@ def append_index_line(path: Path, line: str) -> None:
             raise
 
 
+def _parse_entry(line: str) -> dict | None:
+    """An index line as a dict with an int ``seq`` (and, unless it records an eviction, a
+    ``file`` name and an int ``stamp_ns``), or None when it is garbled."""
+    try:
+        entry = json.loads(line)
+        entry["seq"] = int(entry["seq"])
+        if not entry.get("evicted"):
+            entry["stamp_ns"] = int(entry["stamp_ns"])
+            if not isinstance(entry["file"], str) or "/" in entry["file"]:
+                return None
+    except (ValueError, KeyError, TypeError):
+        return None
+    return entry
+
+
 def _frame_file_problem(path: Path) -> str | None:
     """``missing_file`` or ``unreadable_file`` when ``path`` is not a frame archive, else None.
     Reads the archive's directory only (a cut-short zip has none), not the arrays."""
@@ -176,14 +191,11 @@ class FrameBuffer:
         garbled: list[str] = []
         lines = text.splitlines()
         for line in lines:
-            try:
-                entry = json.loads(line)
-                seq = int(entry["seq"])
-                if not entry.get("evicted"):
-                    str(entry["file"]), int(entry["stamp_ns"])
-            except (ValueError, KeyError, TypeError):
+            entry = _parse_entry(line)
+            if entry is None:
                 garbled.append(line)
                 continue
+            seq = entry["seq"]
             self._next_seq = max(self._next_seq, seq + 1)
             if entry.get("evicted"):
                 seen.pop(seq, None)
