@@ -36,11 +36,27 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        _apply_compute(args)
         return int(args.func(args) or 0)
     except (ValueError, OSError) as exc:
         # Bad input gets one clear line, not a traceback.
         print(f"dadt {args.command}: error: {exc}", file=sys.stderr)
         return 1
+
+
+def _apply_compute(args: argparse.Namespace) -> None:
+    """Commands that take ``--precision``/``--threads`` get them applied before they run: a
+    command alone on the machine uses every core it may run on."""
+    from dadt_ros.compute.options import apply_compute_options, options_from_args
+
+    options = options_from_args(args)
+    if options is None:
+        return
+    from dadt_ros.compute.cpu import usable_cores
+
+    line = apply_compute_options(options, default_threads=usable_cores())
+    if not getattr(args, "json", False):
+        print(line, file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -399,8 +399,9 @@ def low_beam_frames(
 
 
 def load_model(path: str | Path | None = None) -> tuple[Any, Any]:
-    """``(Detector, CheckpointMeta)`` from ``path``, or from the shipped checkpoint when None."""
-    from dadt_ros.models import load_checkpoint
-    from dadt_ros.models.pretrained import default_checkpoint_path
+    """``(Detector, CheckpointMeta)`` from ``path``, or from the shipped checkpoint when None,
+    prepared for serving on this machine (:mod:`dadt_ros.models.serving`)."""
+    from dadt_ros.models.serving import load_for_serving
 
-    return load_checkpoint(default_checkpoint_path() if path is None else path)
+    model, meta, _ = load_for_serving(path)
+    return model, meta

@@ -2,8 +2,9 @@
 #
 # Speed, KITTI object 000000 (all 115k points): 1 thread 290-870 ms p50 depending on load, 2
 # threads light load ~180 ms; slower than second_360 (its BEV encoder starts at 0.2 m cells).
-# bf16 autocast on the dense 2D part (BEV encoder + head; the sparse 3D part stays fp32): 2.2-2.5x
-# faster end-to-end than fp32, 2.4-3.7x on BEV encoder + head; training 3.4x (second), 5x (pillars).
+# On that AMX Xeon, bf16 autocast on the dense 2D part (the sparse 3D part stays fp32) was 2.2-2.5x
+# faster end-to-end than fp32; on an AVX2-only CPU PyTorch emulates bf16 and it is ~8x SLOWER
+# (docs/performance.md). Hence `precision: auto`: bf16 only where the CPU has it natively.
 # channels-last vs NCHW: no difference beyond noise (the BEV canvas is built channels-last anyway).
 # shared_regression halves the head (front 47 -> 21 ms, 360 167 -> 79 ms, 1 thread).
 # On an oversubscribed CPU use 1 torch thread: 2 OpenMP threads then run 5-30x slower.
@@ -34,7 +35,7 @@ model:
     nms: rotated
     nms_iou: [0.1, 0.1, 0.1]
   runtime:
-    bf16: true
+    precision: auto  # bf16 only where the CPU has native bf16 (dadt_ros.compute.precision)
     channels_last: true
 train:
   batch_size: 4

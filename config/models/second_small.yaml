@@ -8,8 +8,9 @@
 # grid ~55 ms; 0.2 m voxels at 3D stride 2 (0.4 m) ~76 ms; 0.16 m voxels with a 0.32 m head ~97 ms.
 # The sparse 3D encoder dominates (spconv's CPU path: gather-GEMM-scatter per kernel offset).
 # Training (benchmarks/training.py, batch 4, 1 thread, heavy load): ~130 ms per frame.
-# bf16 autocast on the dense 2D part (BEV encoder + head; the sparse 3D part stays fp32): 2.2-2.5x
-# faster end-to-end than fp32, 2.4-3.7x on BEV encoder + head; training 3.4x (second), 5x (pillars).
+# On that AMX Xeon, bf16 autocast on the dense 2D part (the sparse 3D part stays fp32) was 2.2-2.5x
+# faster end-to-end than fp32; on an AVX2-only CPU PyTorch emulates bf16 and it is ~8x SLOWER
+# (docs/performance.md). Hence `precision: auto`: bf16 only where the CPU has it natively.
 # channels-last vs NCHW: no difference beyond noise (the BEV canvas is built channels-last anyway).
 # shared_regression halves the head (front 47 -> 21 ms, 360 167 -> 79 ms, 1 thread).
 # On an oversubscribed CPU use 1 torch thread: 2 OpenMP threads then run 5-30x slower.
@@ -45,7 +46,7 @@ model:
     nms: rotated
     nms_iou: [0.1, 0.1, 0.1]
   runtime:
-    bf16: true
+    precision: auto  # bf16 only where the CPU has native bf16 (dadt_ros.compute.precision)
     channels_last: true
 train:
   batch_size: 4

@@ -6,6 +6,8 @@ import argparse
 import time
 from pathlib import Path
 
+from dadt_ros.compute.options import add_compute_arguments
+
 
 def frame_range(text: str) -> slice:
     from dadt_ros.evaluate_model import parse_frame_range
@@ -70,6 +72,7 @@ def add_model_data_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--batch-size", type=batch_size, default=1, metavar="N", help="clouds per forward pass"
     )
+    add_compute_arguments(parser)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

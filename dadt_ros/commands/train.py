@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from dadt_ros.compute.options import add_compute_arguments
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -38,7 +40,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="keep only points in camera 2's view (KITTI labels nothing outside it)",
     )
     parser.add_argument("--sensor", help="sensor profile name stored in the checkpoint")
-    parser.add_argument("--threads", type=int, help="torch CPU threads per process")
+    add_compute_arguments(parser, serving=False)
     parser.add_argument("--resume", action="store_true", help="continue from OUT/train_state.pt")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=handler)
@@ -46,8 +48,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def handler(args: argparse.Namespace) -> int:
     from dataclasses import asdict
-
-    import torch
 
     from dadt_ros.data.kitti import KittiDataset
     from dadt_ros.models import build_detector, load_config
@@ -62,8 +62,6 @@ def handler(args: argparse.Namespace) -> int:
 
     if not args.data.is_dir():
         raise FileNotFoundError(f"data root {args.data} is not a directory")
-    if args.threads:
-        torch.set_num_threads(args.threads)
     config = load_config(args.config)
     train_config = TrainConfig.from_dict(
         config["train"],

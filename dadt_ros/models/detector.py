@@ -6,6 +6,7 @@ split explicitly: it reads ``F``, re-initialises g while keeping f, and runs a f
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from fractions import Fraction
 from typing import Any
 
@@ -14,6 +15,7 @@ import torch
 from torch import nn
 
 from dadt_ros.boxes import CLASS_NAMES
+from dadt_ros.compute.precision import PrecisionChoice, choose_precision, config_preference
 from dadt_ros.data.frame import Detections
 
 # Importing the component modules registers their names.
@@ -25,6 +27,9 @@ from dadt_ros.models.registry import BEV_ENCODERS, DENSE_HEADS, ENCODERS_3D, Mod
 from dadt_ros.models.voxelize import points_to_batch
 
 _REQUIRED = ("point_range", "voxel_size", "encoder_3d", "bev_encoder", "head")
+
+#: Maps a dense engine returns: the head's outputs (see :class:`~dadt_ros.models.center_head`).
+DenseEngine = Callable[[torch.Tensor], dict[str, torch.Tensor]]
 
 
 def bf16_autocast(device: torch.device, bf16: bool) -> torch.autocast:
@@ -58,6 +63,12 @@ class Detector(nn.Module):
 
     Training: ``out = detector(batch)`` (through DDP when distributed) gives ``{"bev": F,
     "head": maps}``; then ``detector.loss(out["head"], detector.build_targets(batch))``.
+
+    The dense layers run in the precision :func:`~dadt_ros.compute.precision.choose_precision`
+    picks for the device the detector sits on (re-chosen when it moves). For serving,
+    :func:`~dadt_ros.models.serving.prepare_for_inference` may attach a faster dense engine to
+    :meth:`predict`; it is dropped as soon as the weights can change (training mode, loading a
+    state dict, a new head).
     """
 
     def __init__(self, config: dict[str, Any]) -> None:
@@ -68,8 +79,10 @@ class Detector(nn.Module):
         self.config = copy.deepcopy(config)
         self.class_names: tuple[str, ...] = tuple(config.get("class_names", CLASS_NAMES))
         runtime = config.get("runtime", {})
-        self.bf16 = bool(runtime.get("bf16", False))
+        self.precision_preference = config_preference(runtime)
+        self.precision: PrecisionChoice = choose_precision(self.precision_preference, "cpu")
         self.channels_last = bool(runtime.get("channels_last", False))
+        self._dense_engine: DenseEngine | None = None
         self.voxel_grid = VoxelGrid.from_config(config["point_range"], config["voxel_size"])
         encoder_3d = ENCODERS_3D.build(config["encoder_3d"], grid=self.voxel_grid)
         bev_encoder = BEV_ENCODERS.build(config["bev_encoder"], in_channels=encoder_3d.out_channels)
@@ -80,7 +93,7 @@ class Detector(nn.Module):
             )
         self.bev_grid: BevGrid = self.voxel_grid.bev(int(stride))
         self.bev_channels: int = bev_encoder.out_channels
-        self.backbone = Backbone(encoder_3d, bev_encoder, self.bf16)
+        self.backbone = Backbone(encoder_3d, bev_encoder, self.precision.bf16)
         self.dense_head = self._build_head()
         if self.channels_last:
             # Only the dense 2D parts: spconv weights are 5-D and have no channels-last form.
@@ -98,6 +111,61 @@ class Detector(nn.Module):
     @property
     def device(self) -> torch.device:
         return next(self.parameters()).device
+
+    @property
+    def bf16(self) -> bool:
+        """Whether the dense layers run under bf16 autocast."""
+        return self.precision.bf16
+
+    def _apply(self, fn: Any, recurse: bool = True) -> Detector:
+        # .to()/.cuda()/.cpu() end here: the precision follows the device the weights are on.
+        super()._apply(fn, recurse)
+        self.precision = choose_precision(self.precision_preference, self.device)
+        self.backbone.bf16 = self.precision.bf16
+        self._dense_engine = None
+        return self
+
+    def set_precision(self, choice: PrecisionChoice) -> None:
+        self.precision = choice
+        self.backbone.bf16 = choice.bf16
+
+    def set_channels_last(self, channels_last: bool) -> None:
+        """Memory format of the dense 2D parts (spconv weights are 5-D: no channels-last form)."""
+        fmt = torch.channels_last if channels_last else torch.contiguous_format
+        self.backbone.bev_encoder.to(memory_format=fmt)
+        self.dense_head.to(memory_format=fmt)
+        self.channels_last = channels_last
+
+    # ------------------------------------------------------------------------------ serving
+
+    @property
+    def dense_engine(self) -> DenseEngine | None:
+        return self._dense_engine
+
+    def set_dense_engine(self, engine: DenseEngine | None) -> None:
+        """Serve :meth:`predict`'s dense layers (BEV canvas -> head maps) with ``engine``, which
+        must compute what this detector's current weights do. Cleared when they can change."""
+        self._dense_engine = engine
+
+    def train(self, mode: bool = True) -> Detector:
+        if mode:
+            self._dense_engine = None  # weights are about to change
+        return super().train(mode)
+
+    def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
+        self._dense_engine = None
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Copies (teacher, EMA, pickles) never share or carry an engine bound to these weights.
+        state = super().__getstate__()
+        state["_dense_engine"] = None
+        return state
+
+    def bev_canvas(self, batch: dict) -> torch.Tensor:
+        """The 3D encoder's output, the dense layers' input: ``B x C x H x W``, fp32."""
+        with torch.autocast(batch["points"].device.type, enabled=False):
+            return self.backbone.encoder_3d(batch)
 
     def forward(self, batch: dict) -> dict[str, Any]:
         bev = self.extract_bev(batch)
@@ -139,6 +207,9 @@ class Detector(nn.Module):
         self.eval()
         try:
             batch = points_to_batch(points_list, self.device)
+            engine = self._dense_engine
+            if engine is not None:
+                return self.decode(engine(self.bev_canvas(batch)), score_threshold)
             return self.decode(self.head(self.extract_bev(batch)), score_threshold)
         finally:
             self.train(was_training)
@@ -155,6 +226,7 @@ class Detector(nn.Module):
         if self.channels_last:
             head.to(memory_format=torch.channels_last)
         self.dense_head = head
+        self._dense_engine = None
 
     def num_parameters(self) -> dict[str, int]:
         return {

@@ -134,7 +134,7 @@ def tiny_model_config(encoder: str = "pillars") -> dict:
         "encoder_3d": encoder_3d,
         "bev_encoder": bev,
         "head": {"name": "center", "shared_channels": 32, "head_channels": 32},
-        "runtime": {"bf16": True, "channels_last": True},
+        "runtime": {"precision": "auto", "channels_last": True},
     }
 
 

@@ -1,0 +1,252 @@
+"""Make a detector fast for serving on this machine: which engine runs its dense layers (BEV
+encoder + head), in which memory format, chosen by measuring the candidates once per machine,
+model architecture, precision and thread count, and cached (``serving_plans.json`` in the cache).
+
+Candidates: PyTorch eager in channels-last and in NCHW (in the detector's precision), and ONNX
+Runtime fp32 where it is installed. ONNX Runtime computes the same fp32 maps (max difference
+~1e-5), so the choice changes speed, not boxes.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import logging
+import os
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from dadt_ros.compute.cpu import probe_cpu
+from dadt_ros.compute.onnx_dense import OnnxDense, onnxruntime_available
+from dadt_ros.compute.options import BACKENDS, current_options
+from dadt_ros.compute.precision import PrecisionChoice
+from dadt_ros.models.detector import Detector, bf16_autocast
+from dadt_ros.models.voxelize import points_to_batch
+
+log = logging.getLogger(__name__)
+
+_CACHE_NAME = "serving_plans.json"
+
+
+@dataclass(frozen=True)
+class ServingPlan:
+    """How a detector is served. ``backend`` is ``torch`` or ``onnxruntime``; ``precision`` that
+    of the dense layers; ``timings_ms`` the measured dense-layer cost of each candidate."""
+
+    backend: str
+    precision: str
+    channels_last: bool
+    threads: int
+    reason: str
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def summary(self) -> str:
+        layout = "" if self.backend != "torch" else (
+            ", channels-last" if self.channels_last else ", NCHW"
+        )
+        return f"{self.backend} {self.precision}{layout}, {self.threads} threads: {self.reason}"
+
+
+def check_backend(value: str) -> str:
+    if value not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {value!r}")
+    return value
+
+
+def example_canvas(detector: Detector) -> torch.Tensor:
+    """A canvas of the shape the dense layers see for one frame (values do not change the cost
+    of dense convolutions)."""
+    with torch.no_grad():
+        shape = detector.bev_canvas(points_to_batch([np.zeros((1, 4), np.float32)])).shape
+    generator = torch.Generator().manual_seed(0)
+    return torch.randn(tuple(shape), generator=generator)
+
+
+class _TorchDense:
+    """The detector's own dense layers in a given memory format, as an engine."""
+
+    def __init__(self, detector: Detector) -> None:
+        self.detector = detector
+
+    def __call__(self, canvas: torch.Tensor) -> dict[str, torch.Tensor]:
+        detector = self.detector
+        with bf16_autocast(canvas.device, detector.bf16):
+            features = detector.backbone.bev_encoder(
+                canvas.contiguous(memory_format=torch.channels_last)
+                if detector.channels_last
+                else canvas
+            )
+        return detector.head(features)
+
+
+def _median_ms(engine: Callable[[torch.Tensor], Any], canvas: torch.Tensor, repeats: int) -> float:
+    with torch.no_grad():
+        engine(canvas)  # warm-up: the first call allocates and picks kernels
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            engine(canvas)
+            times.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times)
+
+
+def _plan_key(detector: Detector, threads: int) -> str:
+    features = probe_cpu()
+    try:
+        import onnxruntime
+
+        ort_version = onnxruntime.__version__
+    except ImportError:
+        ort_version = None
+    architecture = {k: v for k, v in detector.config.items() if k != "runtime"}
+    identity = {
+        "cpu": features.model_name,
+        "capability": features.capability,
+        "onednn": features.onednn_max_isa,
+        "native_bf16": features.native_bf16,
+        "torch": torch.__version__,
+        "onnxruntime": ort_version,
+        "threads": threads,
+        "precision": detector.precision.precision,
+        "architecture": architecture,
+        "classes": list(detector.class_names),
+    }
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def _cache_file(cache: Path | None) -> Path | None:
+    if cache is not None:
+        return cache
+    if os.environ.get("DADT_SERVING_CACHE", "1") == "0":
+        return None
+    from dadt_ros.paths import cache_dir
+
+    return cache_dir() / _CACHE_NAME
+
+
+def _read_plans(path: Path | None) -> dict[str, Any]:
+    if path is None or not path.is_file():
+        return {}
+    try:
+        plans = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}  # a damaged cache is re-measured, never fatal
+    return plans if isinstance(plans, dict) else {}
+
+
+def _write_plan(path: Path | None, key: str, plan: ServingPlan) -> None:
+    if path is None:
+        return
+    plans = _read_plans(path)
+    plans[key] = plan.as_dict()
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps(plans, indent=1, sort_keys=True))
+        tmp.replace(path)
+    except OSError as exc:  # a read-only cache only costs a re-measurement next time
+        log.debug("serving plan not cached: %s", exc)
+
+
+def measure_candidates(detector: Detector, threads: int, repeats: int = 3) -> dict[str, float]:
+    """Median dense-layer cost (ms) of each candidate on this machine, now."""
+    canvas = example_canvas(detector)
+    timings = {}
+    trial = copy.deepcopy(detector).eval()
+    for channels_last in (True, False):
+        trial.set_channels_last(channels_last)
+        name = "torch-channels-last" if channels_last else "torch-nchw"
+        timings[name] = _median_ms(_TorchDense(trial), canvas, repeats)
+    if onnxruntime_available():
+        engine = OnnxDense(_TorchDenseModule(trial), canvas, threads)
+        timings["onnxruntime"] = _median_ms(engine, canvas, repeats)
+    return timings
+
+
+class _TorchDenseModule(torch.nn.Module):
+    """BEV encoder + head of a detector in fp32, as one module to export."""
+
+    def __init__(self, detector: Detector) -> None:
+        super().__init__()
+        self.bev_encoder = detector.backbone.bev_encoder
+        self.dense_head = detector.dense_head
+
+    def forward(self, canvas: torch.Tensor) -> dict[str, torch.Tensor]:
+        return self.dense_head(self.bev_encoder(canvas))
+
+
+def _decide(
+    detector: Detector, backend: str, threads: int, cache: Path | None
+) -> ServingPlan:
+    precision = detector.precision.precision
+    if backend == "torch" or (backend == "auto" and not onnxruntime_available()):
+        why = "requested" if backend == "torch" else "onnxruntime not installed"
+        return ServingPlan("torch", precision, detector.channels_last, threads, why)
+    if backend == "onnxruntime":
+        if not onnxruntime_available():
+            raise RuntimeError("backend onnxruntime requested but onnxruntime is not installed")
+        return ServingPlan("onnxruntime", "fp32", False, threads, "requested")
+    path = _cache_file(cache)
+    key = _plan_key(detector, threads)
+    cached = _read_plans(path).get(key)
+    if isinstance(cached, dict):
+        try:
+            return ServingPlan(**cached)
+        except TypeError:
+            pass
+    timings = measure_candidates(detector, threads)
+    best = min(timings, key=timings.__getitem__)
+    listing = ", ".join(f"{name} {ms:.0f} ms" for name, ms in sorted(timings.items()))
+    reason = f"fastest measured ({listing})"
+    if best == "onnxruntime":
+        plan = ServingPlan("onnxruntime", "fp32", False, threads, reason, timings)
+    else:
+        plan = ServingPlan("torch", precision, best == "torch-channels-last", threads, reason, timings)
+    _write_plan(path, key, plan)
+    return plan
+
+
+def prepare_for_inference(
+    detector: Detector,
+    backend: str | None = None,
+    threads: int | None = None,
+    cache: Path | None = None,
+) -> ServingPlan:
+    """Choose and attach the fastest dense engine for serving ``detector`` (in eval mode) with
+    ``threads`` intra-op threads (default: torch's current count). ``backend`` defaults to the
+    process's compute options (``--backend``). Returns the plan; ``summary()`` is what to log."""
+    backend = check_backend(backend or current_options().backend)
+    threads = threads or torch.get_num_threads()
+    detector.eval()
+    plan = _decide(detector, backend, threads, cache)
+    if plan.backend == "onnxruntime":
+        engine = OnnxDense(_TorchDenseModule(detector), example_canvas(detector), threads)
+        detector.set_dense_engine(engine)
+    else:
+        detector.set_dense_engine(None)
+        if plan.channels_last != detector.channels_last:
+            detector.set_channels_last(plan.channels_last)
+        detector.set_precision(PrecisionChoice(plan.precision, detector.precision.reason))
+    return plan
+
+
+def load_for_serving(
+    path: str | Path | None = None, backend: str | None = None
+) -> tuple[Detector, Any, ServingPlan]:
+    """``(detector, CheckpointMeta, plan)``: a checkpoint (the shipped one when None) ready to
+    serve on this machine."""
+    from dadt_ros.models.checkpoint import load_checkpoint
+    from dadt_ros.models.pretrained import default_checkpoint_path
+
+    detector, meta = load_checkpoint(default_checkpoint_path() if path is None else path)
+    return detector, meta, prepare_for_inference(detector, backend)
