@@ -172,12 +172,12 @@ def measure(
     from dadt_ros.pointcloud import xyzi_to_cloud_fields
 
     print(f"cloud: {source} ({len(points)} points); model: {model_text}")
-    print(f"{args.frames} clouds at {args.rate} Hz, {args.qos} QoS, torch_threads {args.threads}")
+    print(f"{args.frames} clouds at {args.rate} Hz, {args.qos} QoS, threads {args.threads}")
 
     node = NodeProcess(
         [sys.executable, "-m", "dadt_ros.nodes.inference_node", "--ros-args"]
         + ["-p", f"checkpoint:={served}", "-p", f"qos:={args.qos}"]
-        + ["-p", f"torch_threads:={args.threads}"]
+        + ["-p", f"threads:={args.threads}"]
     )
     context = Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)

@@ -53,7 +53,10 @@
     # A logged (pre-clipping) gradient norm above this stops a run as diverged; 0.0 = off.
     # A randomly initialised head starts near 1e2..1e4 (second_small under DADT: ~1.2e4).
     max_grad_norm: 1000000.0
-    # The trainer's threads and niceness: the inference node keeps its rate on the same cores.
-    worker_threads: 1
+    # The trainer's threads (0: the cores the inference node leaves, at least 1) and niceness
+    # (lower priority, so inference keeps its rate on shared cores).
+    worker_threads: 0
     worker_nice: 10
+    # Precision of the trainer's dense layers: auto (bf16 only on a CPU with native bf16), fp32, bf16.
+    precision: auto
     seed: 0

@@ -15,8 +15,13 @@
     qos: sensor_data
     # Clouds with more points are rejected before they are decoded.
     max_points: 2000000
-    # torch CPU threads; 1 leaves the other cores to the sensor driver and DDS.
-    torch_threads: 1
+    # Dense-layer precision: auto (bf16 only on a CPU with native bf16, else fp32), fp32, bf16.
+    precision: auto
+    # Dense-layer engine: auto (measure PyTorch and ONNX Runtime once per machine), torch, onnxruntime.
+    backend: auto
+    # Compute threads; 0: up to 4 of the cores this process may use (an adaptation worker beside
+    # it runs at a lower priority, so inference keeps its cores when they are shared).
+    threads: 0
     # Metres added to each cloud's z for the model (and taken off its boxes): this LiDAR's
     # height above the road minus the model's training sensor's (shipped model: Pandar40, 1.6 m).
     # `dadt eval --data ROOT --z-shift auto` estimates it from labelled frames.

@@ -7,8 +7,6 @@ import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import torch
-
 # oneDNN ISA caps (ONEDNN_MAX_CPU_ISA) that still allow native bf16 convolutions and matmuls.
 _ONEDNN_BF16_ISAS = {
     "AVX512_CORE_BF16",
@@ -66,6 +64,8 @@ def _model_name() -> str:
 
 def probe_cpu() -> CpuFeatures:
     """The features of this machine's CPU as PyTorch sees them now (cheap: no measurement)."""
+    import torch  # here, so that option modules can import this package without torch
+
     return CpuFeatures(
         model_name=_model_name(),
         cores=usable_cores(),

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
-
-import torch
+from typing import TYPE_CHECKING, Any
 
 from dadt_ros.compute.cpu import CpuFeatures, probe_cpu
+
+if TYPE_CHECKING:
+    import torch
 
 PRECISIONS = ("auto", "fp32", "bf16")
 
@@ -66,6 +67,8 @@ def choose_precision(
 ) -> PrecisionChoice:
     """fp32 or bf16 for ``device``. The process override, when not ``auto``, replaces
     ``preference``; ``auto`` asks the device whether it has native bf16."""
+    import torch  # here: importing the option names must not need torch
+
     wanted = _override if _override != "auto" else check_precision(preference)
     source = "override" if _override != "auto" else "requested"
     device = torch.device(device)

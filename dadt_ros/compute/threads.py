@@ -5,8 +5,6 @@ least one, at a lower scheduling priority so the inference threads win a shared 
 
 from __future__ import annotations
 
-import torch
-
 from dadt_ros.compute.cpu import usable_cores
 
 #: Beyond 4 threads the dense layers of the shipped model gain little (measured: 1 -> 2 threads
@@ -38,5 +36,7 @@ def resolve_threads(requested: int, default: int) -> int:
 
 def apply_threads(threads: int) -> int:
     """Set torch's intra-op threads for this process; returns what torch now uses."""
+    import torch
+
     torch.set_num_threads(max(1, threads))
     return torch.get_num_threads()

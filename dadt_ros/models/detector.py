@@ -83,6 +83,8 @@ class Detector(nn.Module):
         self.precision: PrecisionChoice = choose_precision(self.precision_preference, "cpu")
         self.channels_last = bool(runtime.get("channels_last", False))
         self._dense_engine: DenseEngine | None = None
+        #: Set by :func:`~dadt_ros.models.serving.prepare_for_inference` (what was chosen, why).
+        self.serving_plan: Any = None
         self.voxel_grid = VoxelGrid.from_config(config["point_range"], config["voxel_size"])
         encoder_3d = ENCODERS_3D.build(config["encoder_3d"], grid=self.voxel_grid)
         bev_encoder = BEV_ENCODERS.build(config["bev_encoder"], in_channels=encoder_3d.out_channels)

@@ -229,6 +229,7 @@ def prepare_for_inference(
     threads = threads or torch.get_num_threads()
     detector.eval()
     plan = _decide(detector, backend, threads, cache)
+    detector.serving_plan = plan
     if plan.backend == "onnxruntime":
         engine = OnnxDense(_TorchDenseModule(detector), example_canvas(detector), threads)
         detector.set_dense_engine(engine)
@@ -250,3 +251,15 @@ def load_for_serving(
 
     detector, meta = load_checkpoint(default_checkpoint_path() if path is None else path)
     return detector, meta, prepare_for_inference(detector, backend)
+
+
+def serving_summary(model: Any) -> str:
+    """One line on how ``model`` (a detector, or a wrapper with ``.model``) is served."""
+    while not isinstance(model, Detector) and hasattr(model, "model"):
+        model = model.model
+    plan = getattr(model, "serving_plan", None)
+    if isinstance(plan, ServingPlan):
+        return plan.summary()
+    if isinstance(model, Detector):
+        return f"torch {model.precision.precision}, not prepared for serving"
+    return "unknown"

@@ -43,6 +43,9 @@ from vision_msgs.msg import Detection3DArray
 
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.ros_types import msg_to_boxes
+from dadt_ros.compute.options import HELP
+from dadt_ros.compute.precision import PRECISIONS
+from dadt_ros.compute.threads import WORKER_NICE
 from dadt_ros.nodes.lifecycle import parameter_descriptor
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
 from dadt_ros.nodes.ros_cloud import stamp_to_ns
@@ -159,8 +162,22 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
             "A logged gradient norm above this stops the run; 0 = off", float_range=(0.0, 1e12)
         ),
     ),
-    "worker_threads": (1, parameter_descriptor("torch/OpenMP threads of the trainer", int_range=(1, 256))),
-    "worker_nice": (10, parameter_descriptor("Niceness added to the trainer process", int_range=(0, 19))),
+    "worker_threads": (
+        0,
+        parameter_descriptor(
+            "Compute threads of the trainer (0: the cores an inference node beside it leaves, at "
+            "least 1)",
+            int_range=(0, 256),
+        ),
+    ),
+    "worker_nice": (
+        WORKER_NICE,
+        parameter_descriptor(
+            "Niceness added to the trainer process, so inference keeps shared cores",
+            int_range=(0, 19),
+        ),
+    ),
+    "precision": ("auto", parameter_descriptor(HELP["precision"], choices=PRECISIONS)),
     "seed": (0, parameter_descriptor("Seed of the finetuning runs", int_range=(0, 2**31 - 1))),
 }
 

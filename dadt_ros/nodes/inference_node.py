@@ -27,7 +27,6 @@ from urllib.parse import unquote, urlparse
 
 import numpy as np
 import rclpy
-import torch
 from dadt_interfaces.msg import ModelUpdate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
@@ -42,8 +41,12 @@ from vision_msgs.msg import Detection3DArray
 from visualization_msgs.msg import MarkerArray
 
 from dadt_ros.beams.mounting import HeightShiftedModel
+from dadt_ros.compute.options import BACKENDS, HELP, ComputeOptions, apply_compute_options
+from dadt_ros.compute.precision import PRECISIONS
+from dadt_ros.compute.threads import INFERENCE_CORES_MAX, inference_threads
 from dadt_ros.data.frame import Detections
 from dadt_ros.models.checkpoint import CheckpointError
+from dadt_ros.models.serving import serving_summary
 from dadt_ros.nodes.lifecycle import parameter_descriptor
 from dadt_ros.nodes.markers import detections_to_markers
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
@@ -101,7 +104,15 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         2_000_000,
         parameter_descriptor("Clouds with more points are rejected", int_range=(1, 100_000_000)),
     ),
-    "torch_threads": (1, parameter_descriptor("CPU threads torch may use", int_range=(1, 256))),
+    "precision": ("auto", parameter_descriptor(HELP["precision"], choices=PRECISIONS)),
+    "backend": ("auto", parameter_descriptor(HELP["backend"], choices=BACKENDS)),
+    "threads": (
+        0,
+        parameter_descriptor(
+            HELP["threads"] + f"; auto: up to {INFERENCE_CORES_MAX} of the cores it may use",
+            int_range=(0, 256),
+        ),
+    ),
     "z_shift": (
         0.0,
         parameter_descriptor(
@@ -134,7 +145,10 @@ class InferenceNode(Node):
                 raise InferenceConfigError(
                     f"parameter {name} is {self.config[name]!r}; choose one of {', '.join(choices)}"
                 )
-        torch.set_num_threads(int(self.config["torch_threads"]))
+        compute = ComputeOptions(
+            self.config["precision"], self.config["backend"], int(self.config["threads"])
+        )
+        self.get_logger().info(apply_compute_options(compute, inference_threads()))
 
         self.checkpoint_path = self._checkpoint_path()
         self.holder = ModelHolder.from_checkpoint(self.checkpoint_path)
@@ -367,6 +381,7 @@ class InferenceNode(Node):
                 "rejected": str(sum(rejected.values())),
                 "dropped_points": str(self.dropped_points),
                 "inference_errors": str(self.worker.errors),
+                "compute": serving_summary(self.holder.current()[0]),
             }
         values.update({f"rejected/{reason}": str(n) for reason, n in sorted(rejected.items())})
         values["updates_accepted"] = str(counts["accepted"])

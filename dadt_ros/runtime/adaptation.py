@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from dadt_ros.compute.precision import PRECISIONS
+from dadt_ros.compute.threads import WORKER_NICE, resolve_threads, worker_threads
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.runtime.frame_buffer import FrameBuffer
 
@@ -79,8 +81,9 @@ class AdaptationConfig:
     metric: str = "kitti"
     tolerance_ap: float = 1.0
     max_grad_norm: float = 1e6  # a logged (pre-clipping) norm above this stops the run; 0: off
-    worker_threads: int = 1
-    worker_nice: int = 10
+    worker_threads: int = 0  # 0: the cores inference leaves (compute.threads.worker_threads)
+    worker_nice: int = WORKER_NICE
+    precision: str = "auto"  # of the worker's dense layers (compute.precision)
     min_frames: int = 5
     seed: int = 0
 
@@ -102,7 +105,11 @@ class AdaptationConfig:
             problems.append(f"metric {self.metric!r} is not one of {', '.join(METRICS)}")
         if not 0.0 < self.val_fraction < 1.0:
             problems.append(f"val_fraction must be in (0, 1), got {self.val_fraction}")
-        for name in ("source_beams", "steps", "batch_size", "validations", "worker_threads"):
+        if self.worker_threads < 0:
+            problems.append(f"worker_threads must be >= 0 (0: auto), got {self.worker_threads}")
+        if self.precision not in PRECISIONS:
+            problems.append(f"precision {self.precision!r} is not one of {', '.join(PRECISIONS)}")
+        for name in ("source_beams", "steps", "batch_size", "validations"):
             if getattr(self, name) < 1:
                 problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.min_frames < 2:
@@ -597,16 +604,20 @@ class AdaptationManager:
             "output": str(run.directory / f"{run.version}.pt"),
             "finetune": self.config.finetune_options(),
             "metric": self.config.metric,
-            "threads": self.config.worker_threads,
+            "threads": self._worker_threads(),
             "nice": self.config.worker_nice,
+            "precision": self.config.precision,
             "tuner": self.tuner,
             "scorer": self.scorer,
         }
 
+    def _worker_threads(self) -> int:
+        return resolve_threads(self.config.worker_threads, worker_threads())
+
     def _spawn(self, run: _Run) -> subprocess.Popen:
         job_path = run.directory / JOB_FILE
         env = dict(os.environ)
-        threads = str(self.config.worker_threads)
+        threads = str(self._worker_threads())
         env.update(OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads, PYTHONUNBUFFERED="1")
         if self.python_path:
             env["PYTHONPATH"] = os.pathsep.join(

@@ -107,9 +107,10 @@ def run_worker(job_path: str | Path) -> int:
     _die_with_parent(int(job["parent_pid"]))
     if job["nice"] > 0:
         os.nice(int(job["nice"]))
-    import torch
+    from dadt_ros.compute.options import ComputeOptions, apply_compute_options
 
-    torch.set_num_threads(int(job["threads"]))
+    compute = ComputeOptions(precision=job.get("precision", "auto"), threads=int(job["threads"]))
+    print(apply_compute_options(compute, int(job["threads"])), flush=True)
     try:
         outcome = _train(job)
     except Exception as exc:  # reported to the node, which keeps serving the current model

@@ -32,6 +32,7 @@ from dadt_ros.models.checkpoint import (
 )
 from dadt_ros.models.detector import Detector
 from dadt_ros.models.registry import ModelConfigError
+from dadt_ros.models.serving import prepare_for_inference
 from dadt_ros.runtime.intensity import INTENSITY_MODES, normalise_intensity  # noqa: F401
 
 #: Checkpoints are ~10 MB; anything this large is not one of ours and is refused unread.
@@ -109,6 +110,7 @@ class ModelHolder:
     def from_checkpoint(cls, path: str | Path, history: int = 20) -> ModelHolder:
         """A holder serving the checkpoint at ``path`` (:class:`CheckpointError` if it is bad)."""
         model, meta = load_checkpoint(path)
+        prepare_for_inference(model)
         return cls(model, checkpoint_version(meta, path), meta, history)
 
     # ------------------------------------------------------------------------ serving
@@ -258,7 +260,8 @@ class ModelHolder:
             weights_sha256=str(payload["weights_sha256"]),
             extra=payload.get("extra") or {},
         )
-        return model.eval(), meta
+        prepare_for_inference(model.eval())  # off the serving thread: export, measure once
+        return model, meta
 
     @staticmethod
     def _read(data: bytes) -> dict[str, Any]:

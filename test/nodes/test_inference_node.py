@@ -384,8 +384,11 @@ def test_z_shift_shows_the_model_the_cloud_from_another_height(ros_domain, check
     with torch.no_grad():
         expected = HeightShiftedModel(model, 0.5).predict([POINTS.copy()], 0.0)[0]
         plain = model.predict([POINTS.copy()], 0.0)[0]
-    assert len(expected.boxes) and not np.allclose(
-        np.sort(expected.boxes[:, 2]), np.sort(plain.boxes[:, 2]) - 0.5, atol=1e-3
+    assert len(expected.boxes) and (
+        len(expected.boxes) != len(plain.boxes)
+        or not np.allclose(
+            np.sort(expected.boxes[:, 2]), np.sort(plain.boxes[:, 2]) - 0.5, atol=1e-3
+        )
     )  # the model itself saw a different cloud, not only boxes moved
     with collecting(TOPICS) as collector:
         with ros_process(node_argv(checkpoint_v1, "z_shift:=0.5"), ready="ready: serving v1"):
