@@ -20,14 +20,15 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from dadt_ros.compute.precision import set_precision_override  # noqa: E402
 from dadt_ros.dadt.losses import context_similarity_loss, pool_object_features  # noqa: E402
 from dadt_ros.dadt.objective import (  # noqa: E402
     DadtLoss,
     DadtWeights,
     _gt_lists,
     bev_geometry,
-    frozen_teacher,
 )
+from dadt_ros.dadt.teacher import frozen_teacher  # noqa: E402
 from dadt_ros.dadt.tuner import with_teacher_mask  # noqa: E402
 from dadt_ros.models.checkpoint import load_checkpoint  # noqa: E402
 from dadt_ros.models.pretrained import default_checkpoint_path  # noqa: E402
@@ -64,7 +65,9 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--steps", type=int, default=5)
     parser.add_argument("--batch-size", type=int, default=4)
+    parser.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
     args = parser.parse_args()
+    set_precision_override(args.precision)
     torch.set_num_threads(args.threads)
     model, _ = load_checkpoint(default_checkpoint_path())
     frames = list(simulate("hdl64", args.batch_size, seed=3, frames_per_scene=1))
@@ -81,7 +84,8 @@ def main() -> int:
         f"batch {args.batch_size} simulated HDL-64E frames, {len(batch['points'])} points, "
         f"{objects} objects; torch threads {torch.get_num_threads()}"
     )
-    teacher = frozen_teacher(model)
+    teacher = frozen_teacher(model)  # ONNX Runtime BEV encoder where compute options allow
+    torch_teacher = frozen_teacher(model, backend="torch")
     optimiser = torch.optim.AdamW(model.parameters(), lr=1e-5)
     model.train()
 
@@ -97,15 +101,25 @@ def main() -> int:
     geometry = bev_geometry(model)
     rows = {
         "vanilla (L_det)": DetectionLoss(),
+        "DADT, full, teacher in PyTorch": DadtLoss(torch_teacher, geometry, DadtWeights()),
         "DADT, L_det + L_o (teacher on)": DadtLoss(teacher, geometry, DadtWeights(use_lc=False)),
         "DADT, L_det + L_c": DadtLoss(teacher, geometry, DadtWeights(use_lo=False)),
         "DADT, full": DadtLoss(teacher, geometry, DadtWeights()),
     }
+    print(f"teacher engine: {'onnxruntime' if teacher.engine is not None else 'torch'}")
     base = None
     for label, loss_fn in rows.items():
         seconds = timed(step_with(loss_fn), args.steps)
         base = base or seconds
-        print(f"{label:32s} {seconds:6.3f} s/step  (+{seconds - base:5.3f} s over vanilla)")
+        print(
+            f"{label:34s} {seconds:6.3f} s/step  (+{seconds - base:5.3f} s, "
+            f"{seconds / base:4.2f}x vanilla)"
+        )
+    teacher_batch = {"points": batch["teacher_points"], "batch_size": batch["batch_size"]}
+    for label, module in (("teacher forward", teacher), ("teacher forward, PyTorch", torch_teacher)):
+        with torch.no_grad():
+            seconds = timed(lambda module=module: module(teacher_batch), args.steps)
+        print(f"{label:34s} {seconds:6.3f} s")
 
     with torch.no_grad():
         f_t = teacher({"points": batch["teacher_points"], "batch_size": batch["batch_size"]})

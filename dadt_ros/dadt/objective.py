@@ -7,7 +7,6 @@ cloud resampled to the source sensor's beams, or the original cloud for the no-P
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import torch
@@ -41,15 +40,6 @@ def bev_geometry(model: Detector) -> BevGeometry:
         cell_x=float(grid.cell_size[0]),
         cell_y=float(grid.cell_size[1]),
     )
-
-
-def frozen_teacher(model: Detector) -> nn.Module:
-    """A frozen copy of ``model``'s backbone in eval mode (batch norm uses its source statistics)."""
-    teacher = copy.deepcopy(model.backbone)
-    teacher.eval()
-    for p in teacher.parameters():
-        p.requires_grad_(False)
-    return teacher
 
 
 def _gt_lists(batch: dict) -> tuple[list[torch.Tensor], list[torch.Tensor]]:

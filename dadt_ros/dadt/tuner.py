@@ -22,7 +22,8 @@ import numpy as np
 import torch
 
 from dadt_ros.beams import pseudo_low_beam
-from dadt_ros.dadt.objective import DadtLoss, DadtWeights, bev_geometry, frozen_teacher
+from dadt_ros.dadt.objective import DadtLoss, DadtWeights, bev_geometry
+from dadt_ros.dadt.teacher import frozen_teacher
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.models.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
 from dadt_ros.models.detector import Detector
@@ -268,7 +269,8 @@ def finetune(
     torch.manual_seed(config.seed)
     model, meta = load_checkpoint(init) if not isinstance(init, tuple) else init
     model = copy.deepcopy(model)
-    teacher = frozen_teacher(model)  # the pre-trained backbone, before the student moves
+    # The pre-trained backbone, before the student moves (vanilla never asks it).
+    teacher = frozen_teacher(model) if config.method == "dadt" else None
     if config.new_head:
         model.reset_head(config.seed)
     if val_frames is None:

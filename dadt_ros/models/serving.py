@@ -67,8 +67,13 @@ def check_backend(value: str) -> str:
 def example_canvas(detector: Detector) -> torch.Tensor:
     """A canvas of the shape the dense layers see for one frame (values do not change the cost
     of dense convolutions)."""
-    with torch.no_grad():
-        shape = detector.bev_canvas(points_to_batch([np.zeros((1, 4), np.float32)])).shape
+    was_training = detector.training
+    detector.eval()  # in training mode batch norm would also move its running statistics
+    try:
+        with torch.no_grad():
+            shape = detector.bev_canvas(points_to_batch([np.zeros((1, 4), np.float32)])).shape
+    finally:
+        detector.train(was_training)
     generator = torch.Generator().manual_seed(0)
     return torch.randn(tuple(shape), generator=generator)
 

@@ -41,11 +41,11 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection3DArray
 
-from dadt_ros.data.frame import LabelledFrame
-from dadt_ros.data.ros_types import msg_to_boxes
 from dadt_ros.compute.options import HELP
 from dadt_ros.compute.precision import PRECISIONS
 from dadt_ros.compute.threads import WORKER_NICE
+from dadt_ros.data.frame import LabelledFrame
+from dadt_ros.data.ros_types import msg_to_boxes
 from dadt_ros.nodes.lifecycle import parameter_descriptor
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
 from dadt_ros.nodes.ros_cloud import stamp_to_ns
