@@ -1,19 +1,29 @@
 """Few-shot finetuning of a pre-trained detector on labelled target frames: vanilla or DADT.
 
-Both methods start the student from the pre-trained backbone with a new, randomly initialised
-head (paper section III-A). DADT adds a frozen teacher backbone fed the target cloud resampled to
-the source sensor's beam count (PLBG), optionally also moved to the source sensor's mounting
-height (``teacher_height``), and the BEV similarity losses (:mod:`dadt_ros.dadt.objective`).
-The checkpoint kept is the one that scores best on a held-out validation part of the frames.
+Both methods start the student from the pre-trained backbone; its head starts from the
+pre-trained head (``head="keep"``, the default: classes the checkpoint knows keep their weights,
+others start fresh) or from a new, randomly initialised one (``head="new"``, the paper's section
+III-A). DADT adds a frozen teacher backbone fed the target cloud resampled to the source sensor's
+beam count (PLBG), optionally also moved to the source sensor's mounting height
+(``teacher_height``), and the BEV similarity losses (:mod:`dadt_ros.dadt.objective`).
+
+A run validates on a held-out part of the frames a few times and keeps the best-scoring
+checkpoint, or the last one when fewer than five frames validate (``checkpoint_rule``). It stops
+after ``steps`` optimiser steps, at its wall-time budget (``time_budget_s``) or when
+``patience`` validations in a row did not improve. Real KITTI frames (calibration, no simulator
+metadata) are trained and validated inside camera 2's view, where KITTI labels objects
+(``camera_view``). The options and their defaults are in :mod:`dadt_ros.dadt.options`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
+import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,70 +33,30 @@ import torch
 
 from dadt_ros.beams import pseudo_low_beam
 from dadt_ros.dadt.objective import DadtLoss, DadtWeights, bev_geometry, frozen_teacher
+from dadt_ros.dadt.options import (  # noqa: F401  (the enums are re-exported for callers)
+    METHODS,
+    PLBG_SELECTIONS,
+    TEACHER_HEIGHTS,
+    TINY_VALIDATION_FRAMES,
+    FinetuneOptions,
+)
 from dadt_ros.data.frame import LabelledFrame
+from dadt_ros.data.kitti import DEFAULT_IMAGE_SIZE, fov_mask, is_real_kitti
 from dadt_ros.models.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
 from dadt_ros.models.detector import Detector
 from dadt_ros.train import DetectionDataset, DetectionLoss, TrainConfig, Trainer
 from dadt_ros.train.dataset import AugmentConfig
 
-METHODS = ("vanilla", "dadt")
-#: PLBG beam selections: ``match`` keeps the target beams nearest the source sensor's elevation
-#: table (see :mod:`dadt_ros.beams.plbg`), ``even`` keeps ``source_beams`` evenly spaced beams
-#: (the paper's rule), ``auto`` (default) is ``match`` when the source sensor is a known profile
-#: and ``even`` otherwise (a checkpoint of some other sensor still finetunes).
-PLBG_SELECTIONS = ("auto", "match", "even")
-#: Teacher height: ``align`` shifts the teacher's cloud so the road lies as far below it as
-#: below the source sensor (the target's height estimated from the frames unless given, the
-#: source's from its sensor profile); ``off`` (the paper) leaves it where the target sensor is;
-#: ``auto`` (default) is ``align`` where the source sensor has a profile and the frames show a
-#: road, else ``off``. docs/results/session3.md measures it.
-TEACHER_HEIGHTS = ("auto", "align", "off")
+_LOG = logging.getLogger(__name__)
 
 
 @dataclass
-class FinetuneConfig:
-    """How to finetune. ``steps`` is a fixed optimiser-step budget so runs of different frame
-    counts cost the same; ``val_fraction`` of the frames (at least one) is held out to choose the
-    checkpoint. ``ema_decay`` keeps an exponential moving average of the weights and validates
-    that instead (the paper's continual setting)."""
-
-    method: str = "dadt"
-    plbg: bool = True
-    use_lo: bool = True
-    use_lc: bool = True
-    lambda_c: float = 1.0
-    lambda_o: float = 1.0
-    source_beams: int = 40
-    plbg_select: str = "auto"
-    source_sensor: str | None = None  # None: the checkpoint's sensor (its elevation table)
-    teacher_height: str = "auto"
-    target_mount_height: float | None = None  # None with "align": estimated from the frames
-    steps: int = 400
-    batch_size: int = 4
-    lr: float = 2e-3
-    weight_decay: float = 0.01
-    val_fraction: float = 0.2
-    validations: int = 4
-    ema_decay: float | None = None
-    metric: str = "kitti"
-    seed: int = 0
-    new_head: bool = True
-    augment: dict[str, Any] | None = None  # None: the pre-training config's augmentation
-    fov_deg: float | None = field(default=-1.0)  # -1: the pre-training config's value
-
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        if self.steps < 1 or self.batch_size < 1 or not 0 <= self.val_fraction < 1:
-            raise ValueError("steps and batch_size must be >= 1 and val_fraction in [0, 1)")
-        if self.source_beams < 1:
-            raise ValueError("source_beams must be >= 1")
-        if self.plbg_select not in PLBG_SELECTIONS:
-            raise ValueError(f"plbg_select must be one of {PLBG_SELECTIONS}")
-        if self.teacher_height not in TEACHER_HEIGHTS:
-            raise ValueError(f"teacher_height must be one of {TEACHER_HEIGHTS}")
-        if self.target_mount_height is not None and not 0 < self.target_mount_height < 10:
-            raise ValueError("target_mount_height must be in (0, 10) m")
+class FinetuneConfig(FinetuneOptions):
+    """How to finetune: the options of :mod:`dadt_ros.dadt.options` (validated there on
+    construction). ``steps`` is an optimiser-step budget, so runs of different frame counts cost
+    the same; ``val_fraction`` of the frames (at least one) is held out to choose the checkpoint.
+    ``ema_decay`` keeps an exponential moving average of the weights and validates that
+    instead (the paper's continual setting)."""
 
     @property
     def weights(self) -> DadtWeights:
@@ -110,6 +80,10 @@ class FinetuneResult:
     frames_per_s: float
     plbg_seconds: float
     teacher_z_shift: float = 0.0
+    kept: str = "best"  # which validated checkpoint was kept: best or last
+    stopped: str = "steps"  # why training ended: steps, time_budget or patience
+    camera_view: bool = False  # trained and validated inside camera 2's view only
+    fresh_classes: list[str] = field(default_factory=list)  # classes whose head rows are new
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
@@ -208,6 +182,93 @@ def teacher_masks(
     return out, time.perf_counter() - started
 
 
+def in_camera_view(frames: Sequence[LabelledFrame]) -> list[LabelledFrame]:
+    """The frames with only their points inside camera 2's view (they need KITTI calibration)."""
+    out = []
+    for frame in frames:
+        calib = frame.meta.get("calib")
+        if calib is None:
+            raise ValueError(
+                f"camera_view 'on' needs KITTI calibration, but frame {frame.frame_id} has none"
+            )
+        keep = fov_mask(frame.points, calib, frame.meta.get("image_size", DEFAULT_IMAGE_SIZE))
+        cropped = frame.select(np.ones(len(frame.boxes), dtype=bool))
+        cropped.points = np.ascontiguousarray(frame.points[keep])
+        cropped.ring = None if frame.ring is None else frame.ring[keep]
+        out.append(cropped)
+    return out
+
+
+def uses_camera_view(config: FinetuneConfig, frames: Sequence[LabelledFrame]) -> bool:
+    """``camera_view`` resolved: ``auto`` is on when every frame is real KITTI."""
+    if config.camera_view != "auto":
+        return config.camera_view == "on"
+    return bool(frames) and all(is_real_kitti(frame) for frame in frames)
+
+
+def per_class_keys(head: torch.nn.Module) -> set[str]:
+    """The state-dict keys of ``head`` with one row per class: the heatmap branch's output
+    layer (the center head's ``branches.heatmap`` Sequential ends in the per-class conv)."""
+    keys = [key for key in head.state_dict() if key.startswith("branches.heatmap.")]
+    if not keys:
+        return set()
+    last = max(int(key.split(".")[2]) for key in keys)
+    return {key for key in keys if key.split(".")[2] == str(last)}
+
+
+def carry_head(student: Detector, pretrained: Detector) -> list[str]:
+    """Copy ``pretrained``'s head into ``student``'s where it fits: every class-independent
+    tensor, and the per-class rows of the classes both know (by name). Returns the student's
+    classes that keep their fresh initialisation."""
+    old_names, new_names = pretrained.class_names, student.class_names
+    old_state = pretrained.dense_head.state_dict()
+    new_state = student.dense_head.state_dict()
+    rows = per_class_keys(student.dense_head)
+    pairs = [(new_names.index(n), old_names.index(n)) for n in new_names if n in old_names]
+    with torch.no_grad():
+        for key, value in new_state.items():
+            old = old_state.get(key)
+            if old is None:
+                continue
+            if key in rows:
+                for new_row, old_row in pairs:
+                    value[new_row].copy_(old[old_row])
+            elif old.shape == value.shape:
+                value.copy_(old)
+            else:
+                raise ValueError(
+                    f"head tensor {key} is {tuple(old.shape)} in the checkpoint but "
+                    f"{tuple(value.shape)} in the student: head 'keep' cannot carry it"
+                )
+    return [name for name in new_names if name not in old_names]
+
+
+def student_model(model: Detector, config: FinetuneConfig) -> tuple[Detector, list[str]]:
+    """The student: a copy of ``model``'s backbone, with ``config.classes`` (default: the
+    checkpoint's) and the head ``config.head`` says. Returns it and its classes whose head rows
+    start fresh (all with ``new``)."""
+    classes = config.class_names() or model.class_names
+    if classes == model.class_names:
+        student = copy.deepcopy(model)
+        if config.head == "keep":
+            return student, []
+    else:
+        student = Detector({**model.config, "class_names": list(classes)}).to(model.device)
+        student.backbone.load_state_dict(model.backbone.state_dict())
+    student.reset_head(config.seed)  # seeded, so rows that start fresh are reproducible
+    if config.head == "new":
+        return student, list(classes)
+    return student, carry_head(student, model)
+
+
+class _Stop(Exception):
+    """Raised inside the trainer's loop to end a run early; ``reason`` goes in the result."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
 def validation_score(model: Detector, frames: Sequence[LabelledFrame], metric: str) -> float:
     """Mean over classes with ground truth of the moderate 3D AP (KITTI) or L1 AP (Waymo)."""
     from dadt_ros.evaluate_model import evaluate_model
@@ -224,10 +285,13 @@ def validation_score(model: Detector, frames: Sequence[LabelledFrame], metric: s
 class _FinetuneTrainer(Trainer):
     """The Trainer plus an optional weight EMA and periodic validation that keeps the best."""
 
-    def __init__(self, *args: Any, ema_decay: float | None, **kwargs: Any) -> None:
+    def __init__(
+        self, *args: Any, ema_decay: float | None, time_budget_s: float, **kwargs: Any
+    ) -> None:
         super().__init__(*args, **kwargs)
         self.ema = copy.deepcopy(self.model).eval() if ema_decay else None
         self.ema_decay = ema_decay
+        self.deadline = time.perf_counter() + time_budget_s if time_budget_s > 0 else math.inf
 
     def save_epoch(self) -> Path:
         """Finetunes are short and restart from scratch: only the best checkpoint is written."""
@@ -246,6 +310,8 @@ class _FinetuneTrainer(Trainer):
                         avg.mul_(decay).add_(cur.detach(), alpha=1 - decay)
                     else:
                         avg.copy_(cur)
+        if time.perf_counter() >= self.deadline:
+            raise _Stop("time_budget")
         return logs
 
     def evaluated_model(self) -> Detector:
@@ -260,21 +326,39 @@ def finetune(
     *,
     val_frames: Sequence[LabelledFrame] | None = None,
     progress: bool = True,
+    log: Callable[[str], None] = _LOG.info,
 ) -> FinetuneResult:
-    """Finetune ``init`` on ``frames``; writes ``best.pt``, ``result.json`` and the trainer's log
-    under ``out_dir`` and returns where the best checkpoint is."""
+    """Finetune ``init`` on ``frames``; writes ``best.pt`` (the checkpoint kept, best or last),
+    ``result.json`` and the trainer's log under ``out_dir`` and returns where the checkpoint is.
+    ``log`` receives the decisions made from the data (camera view, kept checkpoint)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
-    model, meta = load_checkpoint(init) if not isinstance(init, tuple) else init
-    model = copy.deepcopy(model)
-    teacher = frozen_teacher(model)  # the pre-trained backbone, before the student moves
-    if config.new_head:
-        model.reset_head(config.seed)
+    pretrained, meta = load_checkpoint(init) if not isinstance(init, tuple) else init
+    teacher = frozen_teacher(pretrained)  # the pre-trained backbone, before the student moves
+    model, fresh_classes = student_model(pretrained, config)
+    if fresh_classes and config.head == "keep":
+        log(f"head kept; classes new to the checkpoint start fresh: {', '.join(fresh_classes)}")
     if val_frames is None:
         train_frames, val_frames = split_frames(frames, config.val_fraction, config.seed)
     else:
         train_frames = list(frames)
+    camera_view = uses_camera_view(config, [*train_frames, *val_frames])
+    if camera_view:
+        train_frames, val_frames = in_camera_view(train_frames), in_camera_view(val_frames)
+        if config.camera_view == "auto":
+            log(
+                "real KITTI frames (calibration, no simulator metadata): training and validating "
+                "inside camera 2's view, where KITTI labels objects (camera_view off: whole cloud)"
+            )
+    keep_last = config.checkpoint_rule == "last" or (
+        config.checkpoint_rule == "auto" and len(val_frames) < TINY_VALIDATION_FRAMES
+    )
+    if keep_last and config.checkpoint_rule == "auto":
+        log(
+            f"{len(val_frames)} validation frame(s), fewer than {TINY_VALIDATION_FRAMES}: keeping "
+            "the last checkpoint, not the best-scoring one"
+        )
     elevations = source_elevations(config, meta.sensor) if config.plbg else None
     masked, plbg_seconds = teacher_masks(train_frames, config, elevations)
     z_shift = teacher_z_shift(config, train_frames, meta.sensor)
@@ -310,7 +394,7 @@ def finetune(
         if config.method == "dadt"
         else DetectionLoss()
     )
-    full_config = {**meta.config, "finetune": asdict(config)}
+    full_config = {**meta.config, "model": model.config, "finetune": asdict(config)}
     trainer = _FinetuneTrainer(
         model,
         dataset,
@@ -321,21 +405,24 @@ def finetune(
         loss=loss,
         progress=progress,
         ema_decay=config.ema_decay,
+        time_budget_s=config.time_budget_s,
     )
 
     validate_every = max(1, epochs // max(config.validations, 1))
     history: list[dict[str, Any]] = []
-    best = {"score": -math.inf, "step": 0}
+    best = {"score": -math.inf, "step": 0, "at": 0}  # "at": its index in history
+    kept = {"score": -math.inf, "step": 0}
     best_path = out_dir / "best.pt"
 
-    def on_epoch_end(epoch: int, summary: dict[str, float]) -> None:
-        if epoch % validate_every and epoch != epochs:
-            return
+    def validate(epoch: int, summary: dict[str, float]) -> None:
         candidate = trainer.evaluated_model()
         score = validation_score(candidate, val_frames, config.metric) if val_frames else 0.0
         history.append({"epoch": epoch, "step": trainer.step, "val_score": score, **summary})
-        if score > best["score"]:
-            best.update(score=score, step=trainer.step)
+        improved = score > best["score"]
+        if improved:
+            best.update(score=score, step=trainer.step, at=len(history) - 1)
+        if improved or keep_last:
+            kept.update(score=score, step=trainer.step)
             save_checkpoint(
                 best_path,
                 candidate,
@@ -344,21 +431,38 @@ def finetune(
                 data_summary={**dataset.summary(), "val_frames": len(val_frames)},
                 extra={"finetune_step": trainer.step, "val_score": score, "method": config.method},
             )
+        if config.patience and len(history) - 1 - best["at"] >= config.patience:
+            raise _Stop("patience")
+
+    def on_epoch_end(epoch: int, summary: dict[str, float]) -> None:
+        if epoch % validate_every == 0 or epoch == epochs:
+            validate(epoch, summary)
 
     trainer.on_epoch_end = on_epoch_end  # type: ignore[method-assign]
     started = time.perf_counter()
-    trainer.fit()
+    stopped = "steps"
+    try:
+        trainer.fit()
+    except _Stop as stop:
+        stopped = stop.reason
+        if stopped == "time_budget" and (not history or history[-1]["step"] != trainer.step):
+            with contextlib.suppress(_Stop):  # the weights trained since the last validation
+                validate(trainer.epoch, {})
     seconds = time.perf_counter() - started
     result = FinetuneResult(
         checkpoint=best_path,
-        best_step=int(best["step"]),
-        val_score=float(best["score"]),
+        best_step=int(kept["step"]),
+        val_score=float(kept["score"]),
         history=history,
         seconds=seconds,
         steps_per_s=trainer.step / seconds,
         frames_per_s=trainer.step * config.batch_size / seconds,
         plbg_seconds=plbg_seconds,
         teacher_z_shift=z_shift,
+        kept="last" if keep_last else "best",
+        stopped=stopped,
+        camera_view=camera_view,
+        fresh_classes=fresh_classes,
     )
     (out_dir / "result.json").write_text(json.dumps(result.to_json(), indent=2))
     return result

@@ -251,3 +251,10 @@ class KittiDataset:
     def __iter__(self) -> Iterator[LabelledFrame]:
         for i in range(len(self)):
             yield self[i]
+
+
+def is_real_kitti(frame: LabelledFrame) -> bool:
+    """Whether ``frame`` was read from real KITTI: a KITTI-layout frame with calibration and
+    without the simulator's ``sim_meta`` record (:class:`KittiDataset` sets both in ``meta``)."""
+    meta = frame.meta
+    return meta.get("source") == "kitti" and "calib" in meta and "sim_meta" not in meta
