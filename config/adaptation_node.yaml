@@ -27,8 +27,12 @@
     min_frames: 5
     # Initial (base) model; "" = the shipped checkpoint. Accepted runs become the next base.
     checkpoint: ""
+    # Finetuning options: dadt_ros/dadt/options.py documents each one, its range and default
+    # (test/dadt/test_options.py checks these values against it).
     # dadt (teacher distillation, PLBG to source_beams) or vanilla finetuning.
     method: dadt
+    # keep: start from the pre-trained head (classes it knows); new: a fresh head (the paper).
+    head: keep
     source_beams: 40
     plbg: true
     # match: the teacher keeps the target beams nearest the source sensor's elevations;
@@ -41,13 +45,21 @@
     teacher_height: auto
     target_mount_height: 0.0
     steps: 200
+    # Wall-time budget of a run in s (0.0 = none); patience: validations without a better score
+    # before a run stops (0 = off).
+    time_budget_s: 0.0
+    patience: 0
     batch_size: 4
     lr: 0.002
     validations: 2
+    # Checkpoint kept: best, last, or auto (last when fewer than 5 frames validate).
+    checkpoint_rule: auto
     # Held-out share of the buffer: the same frames judge every run and are never trained on.
     val_fraction: 0.2
     # kitti: moderate 3D AP R40; waymo: LEVEL_1 AP; mean over classes with ground truth.
     metric: kitti
+    # Dense BEV encoder and head: auto (bf16 only on a CPU with native bf16), fp32 or bf16.
+    precision: auto
     # Publish unless the new model's validation AP is lower than the current one's by more.
     tolerance_ap: 1.0
     # A logged (pre-clipping) gradient norm above this stops a run as diverged; 0.0 = off.

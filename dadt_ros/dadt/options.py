@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Mapping
-from dataclasses import MISSING, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 METHODS: tuple[str, ...] = ("vanilla", "dadt")
@@ -49,6 +49,9 @@ TINY_VALIDATION_FRAMES = 5
 #: (calibration, no simulator metadata: KITTI labels objects only inside that view).
 CAMERA_VIEWS: tuple[str, ...] = ("auto", "on", "off")
 PRECISIONS: tuple[str, ...] = ("auto", "fp32", "bf16")
+
+
+_SAME: Any = object()  # Option.node_default when the node's default is the option's
 
 
 class OptionError(ValueError):
@@ -99,7 +102,7 @@ class Option:
     cli: str = ""
     node: bool = False
     ros_unset: Any = None
-    node_default: Any = MISSING
+    node_default: Any = _SAME
 
     def problem(self, value: Any) -> str | None:
         """Why ``value`` is not allowed, or None."""
@@ -120,7 +123,7 @@ class Option:
 
     @property
     def default_on_node(self) -> Any:
-        return self.default if self.node_default is MISSING else self.node_default
+        return self.default if self.node_default is _SAME else self.node_default
 
     def to_ros(self, value: Any) -> Any:
         return self.ros_unset if value is None else value
@@ -129,9 +132,8 @@ class Option:
         return None if self.optional and value == self.ros_unset else value
 
     def described(self) -> str:
-        """The help with its allowed values, as the node's parameter description."""
-        if self.choices is not None:
-            return f"{self.help} (one of: {', '.join(self.choices)})"
+        """The help with its range, as the node's parameter description (a ROS range cannot
+        show an open end; choices go in the descriptor's constraints)."""
         if self.range is not None:
             unset = f"; {self.ros_unset!r} = unset" if self.optional else ""
             return f"{self.help} (range {self.range}{unset})"
@@ -141,85 +143,269 @@ class Option:
 _SHARE = Range(0.0, 1.0, high_open=True)
 
 OPTIONS: tuple[Option, ...] = (
-    Option("method", str, "dadt", "finetuning method: dadt (teacher distillation) or vanilla",
-           choices=METHODS, cli="--method", node=True),
-    Option("head", str, "keep", "where the student's head starts: keep the pre-trained head "
-           "(where class names match; other classes start fresh), new: a freshly initialised "
-           "head (the paper's protocol)", choices=HEADS, cli="--head", node=True),
-    Option("classes", str, None, "comma-separated class names the finetuned model detects "
-           "(default: the checkpoint's); with head keep, classes the checkpoint knows keep "
-           "their pre-trained heatmap rows and the others start fresh", optional=True,
-           cli="--classes"),
-    Option("plbg", bool, True, "DADT's teacher sees the target cloud resampled to the source "
-           "sensor's beams (PLBG); off: the original cloud (ablation)", cli="--no-plbg",
-           node=True),
-    Option("use_lo", bool, True, "DADT's object similarity loss L_o (off: ablation)",
-           cli="--no-lo"),
-    Option("use_lc", bool, True, "DADT's context similarity loss L_c (off: ablation)",
-           cli="--no-lc"),
-    Option("lambda_c", float, 1.0, "weight of the context similarity loss",
-           range=Range(0.0, None), cli="--lambda-c"),
-    Option("lambda_o", float, 1.0, "weight of the object similarity loss",
-           range=Range(0.0, None), cli="--lambda-o"),
-    Option("source_beams", int, 40, "beams of the source sensor (even PLBG)",
-           range=Range(1, 512), cli="--source-beams", node=True),
-    Option("plbg_select", str, "auto", "PLBG beams: match keeps the target beams nearest the "
-           "source sensor's elevations; even keeps source_beams evenly spaced beams (the "
-           "paper's rule); auto: match when the source sensor is a known profile, else even",
-           choices=PLBG_SELECTIONS, cli="--plbg-select", node=True),
-    Option("source_sensor", str, None, "sensor profile whose elevations and mounting height "
-           "the teacher uses (default: the checkpoint's sensor)", optional=True,
-           cli="--source-sensor"),
-    Option("teacher_height", str, "auto", "align: shift DADT's teacher cloud so the road lies "
-           "as far below it as below the source sensor (its profile's mounting height); off: "
-           "leave it (the paper); auto: align where the source sensor has a profile and the "
-           "frames show a road", choices=TEACHER_HEIGHTS, cli="--teacher-height", node=True),
-    Option("target_mount_height", float, None, "the target sensor's height above the road in "
-           "metres for teacher_height align (default: estimated from the frames' road points)",
-           range=Range(0.0, 10.0, low_open=True, high_open=True), optional=True,
-           cli="--target-mount-height", node=True, ros_unset=0.0),
-    Option("steps", int, 400, "optimiser-step budget of a run", range=Range(1, 1_000_000),
-           cli="--steps", node=True, node_default=200),
-    Option("time_budget_s", float, 0.0, "wall-time budget of a run in seconds; the run stops "
-           "at the first step past it and keeps a validated checkpoint (0 = none)",
-           range=Range(0.0, None), cli="--time-budget-s", node=True),
-    Option("patience", int, 0, "early stopping: stop after this many validations in a row "
-           "without a better score (0 = off)", range=Range(0, 1000), cli="--patience",
-           node=True),
-    Option("batch_size", int, 4, "frames per optimiser step", range=Range(1, 256),
-           cli="--batch-size", node=True),
-    Option("lr", float, 2e-3, "peak learning rate", range=Range(1e-7, 1.0), cli="--lr",
-           node=True),
-    Option("weight_decay", float, 0.01, "AdamW weight decay", range=Range(0.0, 1.0),
-           cli="--weight-decay"),
-    Option("val_fraction", float, 0.2, "share of the frames held out for validation (at least "
-           "one frame when above 0)", range=_SHARE, cli="--val-fraction", node=True),
-    Option("validations", int, 4, "validations per run, evenly spread", range=Range(1, 100),
-           cli="--validations", node=True, node_default=2),
-    Option("checkpoint_rule", str, "auto", "checkpoint kept: best validation score, last, or "
-           f"auto (last when fewer than {TINY_VALIDATION_FRAMES} frames validate, else best)",
-           choices=CHECKPOINT_RULES, cli="--checkpoint-rule", node=True),
-    Option("ema_decay", float, None, "decay of an exponential moving average of the weights, "
-           "validated and kept instead of them (e.g. 0.99; the paper's continual setting)",
-           range=Range(0.0, 1.0, low_open=True, high_open=True), optional=True, cli="--ema"),
-    Option("metric", str, "kitti", "validation AP: kitti (moderate 3D R40) or waymo (L1), "
-           "mean over classes with ground truth", choices=METRICS, cli="--metric", node=True),
-    Option("camera_view", str, "auto", "on: train and validate only on the points inside "
-           "camera 2's view (needs KITTI calibration); off: the whole cloud; auto: on for real "
-           "KITTI frames (calibration, no simulator metadata), whose labels exist only there",
-           choices=CAMERA_VIEWS, cli="--camera-view"),
-    Option("precision", str, "auto", "numeric precision of the dense BEV encoder and head: auto "
-           "uses bf16 only on a CPU with native bf16 (AVX-512 BF16 or AMX), else fp32",
-           choices=PRECISIONS, cli="--precision", node=True),
-    Option("threads", int, 0, "torch CPU threads (0 = decided at run time)",
-           range=Range(0, 1024), cli="--threads"),
-    Option("seed", int, 0, "seed of the split, the head and the data order",
-           range=Range(0, 2**31 - 1), cli="--seed", node=True),
-    Option("augment", dict, None, "augmentation (train.augment keys); None: the pre-training "
-           "config's", optional=True),
-    Option("fov_deg", float, -1.0, "horizontal field of view the training points are cropped "
-           "to in degrees; None: the whole cloud; -1: the pre-training config's value",
-           range=Range(-1.0, 360.0), optional=True),
+    Option(
+        "method",
+        str,
+        "dadt",
+        "finetuning method: dadt (teacher distillation) or vanilla",
+        choices=METHODS,
+        cli="--method",
+        node=True,
+    ),
+    Option(
+        "head",
+        str,
+        "keep",
+        "where the student's head starts: keep the pre-trained head "
+        "(where class names match; other classes start fresh), new: a freshly initialised "
+        "head (the paper's protocol)",
+        choices=HEADS,
+        cli="--head",
+        node=True,
+    ),
+    Option(
+        "classes",
+        str,
+        None,
+        "comma-separated class names the finetuned model detects "
+        "(default: the checkpoint's); with head keep, classes the checkpoint knows keep "
+        "their pre-trained heatmap rows and the others start fresh",
+        optional=True,
+        cli="--classes",
+    ),
+    Option(
+        "plbg",
+        bool,
+        True,
+        "DADT's teacher sees the target cloud resampled to the source "
+        "sensor's beams (PLBG); off: the original cloud (ablation)",
+        cli="--no-plbg",
+        node=True,
+    ),
+    Option(
+        "use_lo", bool, True, "DADT's object similarity loss L_o (off: ablation)", cli="--no-lo"
+    ),
+    Option(
+        "use_lc", bool, True, "DADT's context similarity loss L_c (off: ablation)", cli="--no-lc"
+    ),
+    Option(
+        "lambda_c",
+        float,
+        1.0,
+        "weight of the context similarity loss",
+        range=Range(0.0, None),
+        cli="--lambda-c",
+    ),
+    Option(
+        "lambda_o",
+        float,
+        1.0,
+        "weight of the object similarity loss",
+        range=Range(0.0, None),
+        cli="--lambda-o",
+    ),
+    Option(
+        "source_beams",
+        int,
+        40,
+        "beams of the source sensor (even PLBG)",
+        range=Range(1, 512),
+        cli="--source-beams",
+        node=True,
+    ),
+    Option(
+        "plbg_select",
+        str,
+        "auto",
+        "PLBG beams: match keeps the target beams nearest the "
+        "source sensor's elevations; even keeps source_beams evenly spaced beams (the "
+        "paper's rule); auto: match when the source sensor is a known profile, else even",
+        choices=PLBG_SELECTIONS,
+        cli="--plbg-select",
+        node=True,
+    ),
+    Option(
+        "source_sensor",
+        str,
+        None,
+        "sensor profile whose elevations and mounting height "
+        "the teacher uses (default: the checkpoint's sensor)",
+        optional=True,
+        cli="--source-sensor",
+    ),
+    Option(
+        "teacher_height",
+        str,
+        "auto",
+        "align: shift DADT's teacher cloud so the road lies "
+        "as far below it as below the source sensor (its profile's mounting height); off: "
+        "leave it (the paper); auto: align where the source sensor has a profile and the "
+        "frames show a road",
+        choices=TEACHER_HEIGHTS,
+        cli="--teacher-height",
+        node=True,
+    ),
+    Option(
+        "target_mount_height",
+        float,
+        None,
+        "the target sensor's height above the road in "
+        "metres for teacher_height align (default: estimated from the frames' road points)",
+        range=Range(0.0, 10.0, low_open=True, high_open=True),
+        optional=True,
+        cli="--target-mount-height",
+        node=True,
+        ros_unset=0.0,
+    ),
+    Option(
+        "steps",
+        int,
+        400,
+        "optimiser-step budget of a run",
+        range=Range(1, 1_000_000),
+        cli="--steps",
+        node=True,
+        node_default=200,
+    ),
+    Option(
+        "time_budget_s",
+        float,
+        0.0,
+        "wall-time budget of a run in seconds; the run stops "
+        "at the first step past it and keeps a validated checkpoint (0 = none)",
+        range=Range(0.0, None),
+        cli="--time-budget-s",
+        node=True,
+    ),
+    Option(
+        "patience",
+        int,
+        0,
+        "early stopping: stop after this many validations in a row "
+        "without a better score (0 = off)",
+        range=Range(0, 1000),
+        cli="--patience",
+        node=True,
+    ),
+    Option(
+        "batch_size",
+        int,
+        4,
+        "frames per optimiser step",
+        range=Range(1, 256),
+        cli="--batch-size",
+        node=True,
+    ),
+    Option("lr", float, 2e-3, "peak learning rate", range=Range(1e-7, 1.0), cli="--lr", node=True),
+    Option(
+        "weight_decay",
+        float,
+        0.01,
+        "AdamW weight decay",
+        range=Range(0.0, 1.0),
+        cli="--weight-decay",
+    ),
+    Option(
+        "val_fraction",
+        float,
+        0.2,
+        "share of the frames held out for validation (at least one frame when above 0)",
+        range=_SHARE,
+        cli="--val-fraction",
+        node=True,
+    ),
+    Option(
+        "validations",
+        int,
+        4,
+        "validations per run, evenly spread",
+        range=Range(1, 100),
+        cli="--validations",
+        node=True,
+        node_default=2,
+    ),
+    Option(
+        "checkpoint_rule",
+        str,
+        "auto",
+        "checkpoint kept: best validation score, last, or "
+        f"auto (last when fewer than {TINY_VALIDATION_FRAMES} frames validate, else best)",
+        choices=CHECKPOINT_RULES,
+        cli="--checkpoint-rule",
+        node=True,
+    ),
+    Option(
+        "ema_decay",
+        float,
+        None,
+        "decay of an exponential moving average of the weights, "
+        "validated and kept instead of them (e.g. 0.99; the paper's continual setting)",
+        range=Range(0.0, 1.0, low_open=True, high_open=True),
+        optional=True,
+        cli="--ema",
+    ),
+    Option(
+        "metric",
+        str,
+        "kitti",
+        "validation AP: kitti (moderate 3D R40) or waymo (L1), mean over classes with ground truth",
+        choices=METRICS,
+        cli="--metric",
+        node=True,
+    ),
+    Option(
+        "camera_view",
+        str,
+        "auto",
+        "on: train and validate only on the points inside "
+        "camera 2's view (needs KITTI calibration); off: the whole cloud; auto: on for real "
+        "KITTI frames (calibration, no simulator metadata), whose labels exist only there",
+        choices=CAMERA_VIEWS,
+        cli="--camera-view",
+    ),
+    Option(
+        "precision",
+        str,
+        "auto",
+        "numeric precision of the dense BEV encoder and head: auto "
+        "uses bf16 only on a CPU with native bf16 (AVX-512 BF16 or AMX), else fp32",
+        choices=PRECISIONS,
+        cli="--precision",
+        node=True,
+    ),
+    Option(
+        "threads",
+        int,
+        0,
+        "torch CPU threads (0 = decided at run time)",
+        range=Range(0, 1024),
+        cli="--threads",
+    ),
+    Option(
+        "seed",
+        int,
+        0,
+        "seed of the split, the head and the data order",
+        range=Range(0, 2**31 - 1),
+        cli="--seed",
+        node=True,
+    ),
+    Option(
+        "augment",
+        dict,
+        None,
+        "augmentation (train.augment keys); None: the pre-training config's",
+        optional=True,
+    ),
+    Option(
+        "fov_deg",
+        float,
+        -1.0,
+        "horizontal field of view the training points are cropped "
+        "to in degrees; None: the whole cloud; -1: the pre-training config's value",
+        range=Range(-1.0, 360.0),
+        optional=True,
+    ),
 )
 BY_NAME: dict[str, Option] = {option.name: option for option in OPTIONS}
 NODE_OPTIONS: tuple[Option, ...] = tuple(option for option in OPTIONS if option.node)
@@ -300,9 +486,7 @@ def _argument_type(option: Option) -> Any:
         try:
             value = option.kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"not a {option.kind.__name__}: {text!r}"
-            ) from None
+            raise argparse.ArgumentTypeError(f"not a {option.kind.__name__}: {text!r}") from None
         problem = option.problem(value)
         if problem is not None:
             raise argparse.ArgumentTypeError(problem)
@@ -320,11 +504,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         if option.kind is bool:
             action = "store_false" if option.default else "store_true"
             parser.add_argument(
-                option.cli, dest=option.name, action=action, default=option.default,
-                help=option.help,
+                option.cli,
+                dest=option.name,
+                action=action,
+                default=option.default,
+                help=f"{'turn off' if option.default else 'turn on'}: {option.help}",
             )
             continue
-        shown = "" if option.optional and option.default is None else f" (default: {option.default})"
+        shown = (
+            "" if option.optional and option.default is None else f" (default: {option.default})"
+        )
         parser.add_argument(
             option.cli,
             dest=option.name,

@@ -261,6 +261,14 @@ def student_model(model: Detector, config: FinetuneConfig) -> tuple[Detector, li
     return student, carry_head(student, model)
 
 
+def keeps_last(config: FinetuneConfig, val_frames: int) -> bool:
+    """Whether the run keeps its last validated checkpoint rather than the best-scoring one:
+    ``checkpoint_rule`` last, or auto with a validation part too small to choose by."""
+    if config.checkpoint_rule == "auto":
+        return val_frames < TINY_VALIDATION_FRAMES
+    return config.checkpoint_rule == "last"
+
+
 class _Stop(Exception):
     """Raised inside the trainer's loop to end a run early; ``reason`` goes in the result."""
 
@@ -351,9 +359,7 @@ def finetune(
                 "real KITTI frames (calibration, no simulator metadata): training and validating "
                 "inside camera 2's view, where KITTI labels objects (camera_view off: whole cloud)"
             )
-    keep_last = config.checkpoint_rule == "last" or (
-        config.checkpoint_rule == "auto" and len(val_frames) < TINY_VALIDATION_FRAMES
-    )
+    keep_last = keeps_last(config, len(val_frames))
     if keep_last and config.checkpoint_rule == "auto":
         log(
             f"{len(val_frames)} validation frame(s), fewer than {TINY_VALIDATION_FRAMES}: keeping "

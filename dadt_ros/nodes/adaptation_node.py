@@ -41,6 +41,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection3DArray
 
+from dadt_ros.dadt.options import node_parameters
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.ros_types import msg_to_boxes
 from dadt_ros.nodes.lifecycle import parameter_descriptor
@@ -49,10 +50,6 @@ from dadt_ros.nodes.ros_cloud import stamp_to_ns
 from dadt_ros.paths import cache_dir
 from dadt_ros.pointcloud import PointCloudError, cloud_to_xyzi
 from dadt_ros.runtime.adaptation import (
-    METHODS,
-    METRICS,
-    PLBG_SELECTIONS,
-    TEACHER_HEIGHTS,
     AdaptationBuffer,
     AdaptationConfig,
     AdaptationError,
@@ -106,46 +103,6 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     ),
     "min_frames": (5, parameter_descriptor("Frames a run needs at least", int_range=(2, 1_000_000))),
     "checkpoint": ("", parameter_descriptor("Initial (base) model; '' = the shipped checkpoint")),
-    "method": ("dadt", parameter_descriptor("Finetuning method", choices=METHODS)),
-    "source_beams": (40, parameter_descriptor("Beams of the pre-training sensor", int_range=(1, 512))),
-    "plbg": (True, parameter_descriptor("Teacher input resampled to the source's beams (DADT)")),
-    "plbg_select": (
-        "auto",
-        parameter_descriptor(
-            "PLBG beams: match (nearest the source sensor's elevations), even (source_beams "
-            "evenly spaced), auto (match for a known sensor profile, else even)",
-            choices=PLBG_SELECTIONS,
-        ),
-    ),
-    "teacher_height": (
-        "auto",
-        parameter_descriptor(
-            "DADT teacher height: align (the teacher's cloud moved so the road lies as far "
-            "below it as below the source sensor), off (the paper), auto (align where the "
-            "source sensor has a profile and the clouds show a road)",
-            choices=TEACHER_HEIGHTS,
-        ),
-    ),
-    "target_mount_height": (
-        0.0,
-        parameter_descriptor(
-            "This LiDAR's height above the road (m) for teacher_height align; 0 = estimate it "
-            "from the buffered clouds",
-            float_range=(0.0, 9.99),
-        ),
-    ),
-    "steps": (200, parameter_descriptor("Optimiser steps per run", int_range=(1, 1_000_000))),
-    "batch_size": (4, parameter_descriptor("Frames per step", int_range=(1, 256))),
-    "lr": (2e-3, parameter_descriptor("Peak learning rate", float_range=(1e-7, 1.0))),
-    "validations": (2, parameter_descriptor("Validations per run (best kept)", int_range=(1, 100))),
-    "val_fraction": (
-        0.2,
-        parameter_descriptor("Share of frames held out for validation", float_range=(0.01, 0.9)),
-    ),
-    "metric": (
-        "kitti",
-        parameter_descriptor("Validation AP: kitti (moderate 3D R40) or waymo (L1)", choices=METRICS),
-    ),
     "tolerance_ap": (
         1.0,
         parameter_descriptor(
@@ -161,7 +118,19 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     ),
     "worker_threads": (1, parameter_descriptor("torch/OpenMP threads of the trainer", int_range=(1, 256))),
     "worker_nice": (10, parameter_descriptor("Niceness added to the trainer process", int_range=(0, 19))),
-    "seed": (0, parameter_descriptor("Seed of the finetuning runs", int_range=(0, 2**31 - 1))),
+    # The finetuning options (method, head, steps, ...): dadt_ros.dadt.options declares them.
+    **{
+        name: (
+            parameter.default,
+            parameter_descriptor(
+                parameter.description,
+                float_range=parameter.float_range,
+                int_range=parameter.int_range,
+                choices=parameter.choices,
+            ),
+        )
+        for name, parameter in node_parameters().items()
+    },
 }
 
 
@@ -204,9 +173,7 @@ class AdaptationNode(Node):
                 raise AdaptationConfigError(
                     f"parameter {name} is {self.config[name]!r}; choose one of {', '.join(choices)}"
                 )
-        settings = AdaptationConfig(
-            **{key: self.config[key] for key in AdaptationConfig.__dataclass_fields__}
-        )
+        settings = AdaptationConfig.from_parameters(self.config)
         buffer_dir = Path(self.config["buffer_dir"] or cache_dir() / "adaptation" / "buffer")
         self.buffer = AdaptationBuffer(buffer_dir.expanduser(), self.config["buffer_capacity"])
         self._buffered_stamps = set(self.buffer.stamps())

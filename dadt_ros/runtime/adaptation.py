@@ -34,16 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from dadt_ros.dadt.options import BY_NAME, FinetuneOptions, from_node_values
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.runtime.frame_buffer import FrameBuffer
 
 TUNER = "dadt_ros.dadt.tuner:finetune"
 SCORER = "dadt_ros.runtime.adaptation_worker:checkpoint_score"
-METHODS: tuple[str, ...] = ("dadt", "vanilla")
-METRICS: tuple[str, ...] = ("kitti", "waymo")
-# The tuner's PLBG selections (dadt_ros.dadt.tuner.PLBG_SELECTIONS; that module needs torch).
-PLBG_SELECTIONS: tuple[str, ...] = ("auto", "match", "even")
-TEACHER_HEIGHTS: tuple[str, ...] = ("auto", "align", "off")  # dadt_ros.dadt.tuner's
 STATE_FILE = "state.json"
 JOB_FILE = "job.json"
 OUTCOME_FILE = "outcome.json"
@@ -62,55 +58,28 @@ class AdaptationError(ValueError):
 
 
 @dataclass
-class AdaptationConfig:
-    """How runs train and are judged. AP values are in the evaluator's 0..100 points."""
+class AdaptationConfig(FinetuneOptions):
+    """How runs train (the finetuning options of :mod:`dadt_ros.dadt.options`, with the node's
+    defaults) and how they are judged and run. AP values are in the evaluator's 0..100 points."""
 
-    method: str = "dadt"
-    source_beams: int = 40
-    plbg: bool = True
-    plbg_select: str = "auto"
-    teacher_height: str = "auto"
-    target_mount_height: float = 0.0  # m above the road; 0: estimated from the frames
-    steps: int = 200
-    batch_size: int = 4
-    lr: float = 2e-3
-    validations: int = 2
-    val_fraction: float = 0.2
-    metric: str = "kitti"
+    steps: int = BY_NAME["steps"].default_on_node
+    validations: int = BY_NAME["validations"].default_on_node
     tolerance_ap: float = 1.0
     max_grad_norm: float = 1e6  # a logged (pre-clipping) norm above this stops the run; 0: off
     worker_threads: int = 1
     worker_nice: int = 10
     min_frames: int = 5
-    seed: int = 0
 
     def __post_init__(self) -> None:
-        problems = []
-        if self.method not in METHODS:
-            problems.append(f"method {self.method!r} is not one of {', '.join(METHODS)}")
-        if self.plbg_select not in PLBG_SELECTIONS:
-            problems.append(
-                f"plbg_select {self.plbg_select!r} is not one of {', '.join(PLBG_SELECTIONS)}"
-            )
-        if self.teacher_height not in TEACHER_HEIGHTS:
-            problems.append(
-                f"teacher_height {self.teacher_height!r} is not one of {', '.join(TEACHER_HEIGHTS)}"
-            )
-        if not 0.0 <= self.target_mount_height < 10.0:
-            problems.append(f"target_mount_height must be in [0, 10) m, got {self.target_mount_height}")
-        if self.metric not in METRICS:
-            problems.append(f"metric {self.metric!r} is not one of {', '.join(METRICS)}")
-        if not 0.0 < self.val_fraction < 1.0:
-            problems.append(f"val_fraction must be in (0, 1), got {self.val_fraction}")
-        for name in ("source_beams", "steps", "batch_size", "validations", "worker_threads"):
-            if getattr(self, name) < 1:
-                problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        problems = self.problems()
+        if not self.val_fraction > 0.0:  # the gate compares models on the held-out frames
+            problems.append(f"val_fraction must be > 0, got {self.val_fraction}")
+        if self.worker_threads < 1:
+            problems.append(f"worker_threads must be >= 1, got {self.worker_threads}")
         if self.min_frames < 2:
             problems.append(
                 f"min_frames must be >= 2 (one to train, one to validate), got {self.min_frames}"
             )
-        if not self.lr > 0:
-            problems.append(f"lr must be > 0, got {self.lr}")
         if not self.tolerance_ap >= 0 or not self.max_grad_norm >= 0:
             problems.append("tolerance_ap and max_grad_norm must be >= 0")
         if not 0 <= self.worker_nice <= 19:
@@ -118,23 +87,16 @@ class AdaptationConfig:
         if problems:
             raise AdaptationError("; ".join(problems))
 
+    @classmethod
+    def from_parameters(cls, values: dict[str, Any]) -> AdaptationConfig:
+        """From the node's parameter values (other keys ignored; ``ros_unset`` means None)."""
+        own = {name: values[name] for name in cls.__dataclass_fields__ if name in values}
+        return cls(**{**own, **from_node_values(values)})
+
     def finetune_options(self) -> dict[str, Any]:
-        """Keyword arguments of :class:`dadt_ros.dadt.tuner.FinetuneConfig`."""
-        return {
-            "method": self.method,
-            "plbg": self.plbg,
-            "plbg_select": self.plbg_select,
-            "teacher_height": self.teacher_height,
-            "target_mount_height": self.target_mount_height or None,
-            "source_beams": self.source_beams,
-            "steps": self.steps,
-            "batch_size": self.batch_size,
-            "lr": self.lr,
-            "validations": self.validations,
-            "val_fraction": self.val_fraction,
-            "metric": self.metric,
-            "seed": self.seed,
-        }
+        """Keyword arguments of :class:`dadt_ros.dadt.tuner.FinetuneConfig`: the options, with
+        the trainer's threads limited as the worker process is."""
+        return {**self.options(), "threads": self.worker_threads}
 
 
 # ----------------------------------------------------------------------------- the gate

@@ -52,3 +52,23 @@ def test_teacher_height_without_a_known_source_sensor_is_one_clear_error(hdl32_r
     with pytest.raises(SystemExit):
         _finetune(hdl32_root, tiny, tmp_path / "t.pt", "--target-mount-height", "-1")
     assert "--target-mount-height" in capsys.readouterr().err
+
+
+def test_real_kitti_is_trained_inside_the_camera_view_unless_told_otherwise(hdl32_root, tiny, tmp_path, capsys):
+    import shutil
+
+    real = tmp_path / "real"
+    shutil.copytree(hdl32_root, real)
+    shutil.rmtree(real / "training" / "sim_meta")  # calibration and no simulator metadata
+    assert _finetune(real, tiny, tmp_path / "t.pt", "--method", "vanilla") == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out.strip().splitlines()[-1])["camera_view"] is True
+    assert "inside camera 2's view" in out.err
+    assert _finetune(real, tiny, tmp_path / "t.pt", "--method", "vanilla", "--camera-view", "off") == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out.strip().splitlines()[-1])["camera_view"] is False
+    assert "camera 2" not in out.err
+    # simulated data keeps the whole cloud by default, and the head is the checkpoint's
+    assert _finetune(hdl32_root, tiny, tmp_path / "t.pt", "--method", "vanilla") == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["camera_view"] is False and result["fresh_classes"] == []

@@ -124,7 +124,7 @@ def test_quick_run_writes_every_experiments_cells(quick_run):
     assert full["reused_from"] == "table1__sim_waymo__dadt__n2__s0"
     # A->B starts from A's kept checkpoint and keeps its head; stage-2 semi used pseudo labels
     ab = cells["continual__sim_kitti__dadt_a_then_b__n2__s0"]["spec"]
-    assert ab["init"] == "continual__sim_waymo__dadt_ema__n2__s0" and ab["new_head"] is False
+    assert ab["init"] == "continual__sim_waymo__dadt_ema__n2__s0" and ab["head"] == "keep"
     semi = cells["semi__sim_kitti__dadt_pseudo__n2__s0"]
     assert semi["train"]["pseudo_frames"] == 1 and semi["pseudo"]["threshold"] == 0.6
     assert cells["real__real_kitti__vanilla__n2__s0"]["eval"]["real_kitti"]["fov_only"]

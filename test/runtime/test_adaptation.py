@@ -129,13 +129,9 @@ def test_config_refuses_bad_values_with_one_clear_error():
     assert AdaptationConfig(target_mount_height=2.1).finetune_options()["target_mount_height"] == 2.1
 
 
-def test_plbg_selections_match_the_tuners():
-    from dadt_ros.dadt.tuner import PLBG_SELECTIONS as TUNER_SELECTIONS
-    from dadt_ros.dadt.tuner import TEACHER_HEIGHTS as TUNER_HEIGHTS
+def test_finetune_options_are_accepted_by_the_tuner():
     from dadt_ros.dadt.tuner import FinetuneConfig
-    from dadt_ros.runtime.adaptation import PLBG_SELECTIONS, TEACHER_HEIGHTS
 
-    assert PLBG_SELECTIONS == TUNER_SELECTIONS and TEACHER_HEIGHTS == TUNER_HEIGHTS
     FinetuneConfig(**AdaptationConfig(teacher_height="align").finetune_options())  # accepted
 
 

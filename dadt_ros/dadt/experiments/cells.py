@@ -17,6 +17,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
+from dataclasses import fields as dataclass_fields
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ from dadt_ros.dadt.experiments.claims import Claims
 from dadt_ros.dadt.experiments.protocol import VAL_FRACTION, Protocol, ProtocolError
 from dadt_ros.dadt.experiments.scoring import evaluate_on, pseudo_label
 from dadt_ros.dadt.experiments.targets import TargetData, load_target, semi_pool
+from dadt_ros.dadt.options import BY_NAME as OPTION_NAMES
 from dadt_ros.data.frame import LabelledFrame
 
 #: Finetune options per variant name; both methods are otherwise identical.
@@ -40,6 +42,17 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "no_lo": {"method": "dadt", "use_lo": False},
     "no_lc": {"method": "dadt", "use_lc": False},
     "dadt_height": {"method": "dadt", "teacher_height": "align"},
+}
+
+
+#: How the paper's protocol trains, whatever the tuner's defaults: a fixed step budget, the
+#: best-scoring validated checkpoint, the points as the target's data gives them (real KITTI is
+#: cropped to the camera's view when read, see ``Target.fov_only``).
+PAPER_RULES: dict[str, Any] = {
+    "checkpoint_rule": "best",
+    "patience": 0,
+    "time_budget_s": 0.0,
+    "camera_view": "off",
 }
 
 
@@ -65,7 +78,7 @@ class CellSpec:
     lambda_c: float = 1.0
     teacher_height: str = "off"
     ema_decay: float | None = None
-    new_head: bool = True
+    head: str = "new"  # the paper's fresh head; "keep" starts from the init model's
     init: str = "source"
     pool: str = "target"
     pseudo_from: str | None = None
@@ -75,6 +88,12 @@ class CellSpec:
     @property
     def key(self) -> str:
         return f"{self.experiment}__{self.target}__{self.variant}__n{self.frames}__s{self.seed}"
+
+
+#: The CellSpec fields that are finetuning options, passed to the tuner as they are.
+SPEC_OPTIONS: tuple[str, ...] = tuple(
+    f.name for f in dataclass_fields(CellSpec) if f.name in OPTION_NAMES
+)
 
 
 def variant_spec(
@@ -234,6 +253,7 @@ class CellRunner:
         for key, default in (("lambda_o", 1.0), ("lambda_c", 1.0), ("teacher_height", "off")):
             if fields[key] == default:  # added later: at their default, hashes stay
                 fields.pop(key)
+        fields["new_head"] = fields.pop("head") == "new"  # hashed under its former name
         names = {spec.target, *spec.eval_targets}
         decided_by = {
             "spec": fields,
@@ -348,27 +368,20 @@ class CellRunner:
         return train, val, pseudo, stats
 
     def finetune_config(self, spec: CellSpec) -> Any:
+        """The spec's finetuning options (its fields named as in :mod:`dadt_ros.dadt.options`),
+        the protocol's and the target's, and the paper's checkpoint rules (:data:`PAPER_RULES`)."""
         from dadt_ros.dadt.tuner import FinetuneConfig
 
         target = self.target_data(spec.target).target
         return FinetuneConfig(
-            method=spec.method,
-            plbg=spec.plbg,
-            plbg_select=spec.plbg_select,
-            use_lo=spec.use_lo,
-            use_lc=spec.use_lc,
-            lambda_o=spec.lambda_o,
-            lambda_c=spec.lambda_c,
-            teacher_height=spec.teacher_height,
+            **{name: getattr(spec, name) for name in SPEC_OPTIONS},
+            **PAPER_RULES,
             source_beams=target.source_beams,
             steps=self.protocol.steps,
             batch_size=self.protocol.batch_size,
             val_fraction=VAL_FRACTION,
             validations=self.protocol.validations,
-            ema_decay=spec.ema_decay,
             metric=target.metrics[0],
-            seed=spec.seed,
-            new_head=spec.new_head,
             # Real KITTI is cropped to the camera's view when read; simulated targets train on
             # the whole cloud, as the source model was pre-trained (-1: its config's value).
             fov_deg=None if target.fov_only else -1.0,

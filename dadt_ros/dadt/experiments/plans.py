@@ -189,7 +189,7 @@ def continual_specs(protocol: Protocol) -> dict[str, list[CellSpec]]:
                 seed,
                 base=method,
                 ema_decay=ema,
-                new_head=False,
+                head="keep",
                 init=first.key,
                 eval_targets=both,
                 label=f"{method} A->B (EMA)",
