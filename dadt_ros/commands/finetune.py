@@ -50,16 +50,14 @@ def handler(args: argparse.Namespace) -> int:
     import shutil
 
     import numpy as np
-    import torch
 
     from dadt_ros.dadt.tuner import FinetuneConfig, finetune
     from dadt_ros.data.kitti import KittiDataset
     from dadt_ros.models.pretrained import default_checkpoint_path
 
     # KITTI labels only the camera's view; camera_view crops the points there, not fov_deg.
+    # precision and threads are applied by dadt_ros.cli before this runs.
     config = FinetuneConfig(**from_arguments(args), fov_deg=None)
-    if config.threads:
-        torch.set_num_threads(config.threads)
     init = args.init or default_checkpoint_path()
     dataset = KittiDataset(args.data, split=args.split)
     indices = np.arange(len(dataset))

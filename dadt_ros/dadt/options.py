@@ -24,6 +24,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from dadt_ros.compute.options import HELP as COMPUTE_HELP
+from dadt_ros.compute.precision import PRECISIONS
+
 METHODS: tuple[str, ...] = ("vanilla", "dadt")
 #: PLBG beam selections: ``match`` keeps the target beams nearest the source sensor's elevation
 #: table (see :mod:`dadt_ros.beams.plbg`), ``even`` keeps ``source_beams`` evenly spaced beams
@@ -48,7 +51,6 @@ TINY_VALIDATION_FRAMES = 5
 #: need KITTI calibration), ``off`` on the whole cloud, ``auto`` ``on`` for real KITTI frames
 #: (calibration, no simulator metadata: KITTI labels objects only inside that view).
 CAMERA_VIEWS: tuple[str, ...] = ("auto", "on", "off")
-PRECISIONS: tuple[str, ...] = ("auto", "fp32", "bf16")
 
 
 _SAME: Any = object()  # Option.node_default when the node's default is the option's
@@ -367,8 +369,7 @@ OPTIONS: tuple[Option, ...] = (
         "precision",
         str,
         "auto",
-        "numeric precision of the dense BEV encoder and head: auto "
-        "uses bf16 only on a CPU with native bf16 (AVX-512 BF16 or AMX), else fp32",
+        COMPUTE_HELP["precision"],
         choices=PRECISIONS,
         cli="--precision",
         node=True,
@@ -377,7 +378,7 @@ OPTIONS: tuple[Option, ...] = (
         "threads",
         int,
         0,
-        "torch CPU threads (0 = decided at run time)",
+        COMPUTE_HELP["threads"],
         range=Range(0, 1024),
         cli="--threads",
     ),

@@ -41,6 +41,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection3DArray
 
+from dadt_ros.compute.threads import WORKER_NICE
 from dadt_ros.dadt.options import node_parameters
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.ros_types import msg_to_boxes
@@ -116,8 +117,21 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
             "A logged gradient norm above this stops the run; 0 = off", float_range=(0.0, 1e12)
         ),
     ),
-    "worker_threads": (1, parameter_descriptor("torch/OpenMP threads of the trainer", int_range=(1, 256))),
-    "worker_nice": (10, parameter_descriptor("Niceness added to the trainer process", int_range=(0, 19))),
+    "worker_threads": (
+        0,
+        parameter_descriptor(
+            "Compute threads of the trainer (0: the cores an inference node beside it leaves, at "
+            "least 1)",
+            int_range=(0, 256),
+        ),
+    ),
+    "worker_nice": (
+        WORKER_NICE,
+        parameter_descriptor(
+            "Niceness added to the trainer process, so inference keeps shared cores",
+            int_range=(0, 19),
+        ),
+    ),
     # The finetuning options (method, head, steps, ...): dadt_ros.dadt.options declares them.
     **{
         name: (

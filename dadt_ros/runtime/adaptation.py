@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from dadt_ros.compute.threads import WORKER_NICE, resolve_threads, worker_threads
 from dadt_ros.dadt.options import BY_NAME, FinetuneOptions, from_node_values
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.runtime.frame_buffer import FrameBuffer
@@ -66,16 +67,16 @@ class AdaptationConfig(FinetuneOptions):
     validations: int = BY_NAME["validations"].default_on_node
     tolerance_ap: float = 1.0
     max_grad_norm: float = 1e6  # a logged (pre-clipping) norm above this stops the run; 0: off
-    worker_threads: int = 1
-    worker_nice: int = 10
+    worker_threads: int = 0  # 0: the cores inference leaves (compute.threads.worker_threads)
+    worker_nice: int = WORKER_NICE
     min_frames: int = 5
 
     def __post_init__(self) -> None:
         problems = self.problems()
         if not self.val_fraction > 0.0:  # the gate compares models on the held-out frames
             problems.append(f"val_fraction must be > 0, got {self.val_fraction}")
-        if self.worker_threads < 1:
-            problems.append(f"worker_threads must be >= 1, got {self.worker_threads}")
+        if self.worker_threads < 0:
+            problems.append(f"worker_threads must be >= 0 (0: auto), got {self.worker_threads}")
         if self.min_frames < 2:
             problems.append(
                 f"min_frames must be >= 2 (one to train, one to validate), got {self.min_frames}"
@@ -95,7 +96,7 @@ class AdaptationConfig(FinetuneOptions):
 
     def finetune_options(self) -> dict[str, Any]:
         """Keyword arguments of :class:`dadt_ros.dadt.tuner.FinetuneConfig`: the options, with
-        the trainer's threads limited as the worker process is."""
+        the worker's threads (0: decided at run time, as the worker does)."""
         return {**self.options(), "threads": self.worker_threads}
 
 
@@ -559,16 +560,20 @@ class AdaptationManager:
             "output": str(run.directory / f"{run.version}.pt"),
             "finetune": self.config.finetune_options(),
             "metric": self.config.metric,
-            "threads": self.config.worker_threads,
+            "threads": self._worker_threads(),
             "nice": self.config.worker_nice,
+            "precision": self.config.precision,
             "tuner": self.tuner,
             "scorer": self.scorer,
         }
 
+    def _worker_threads(self) -> int:
+        return resolve_threads(self.config.worker_threads, worker_threads())
+
     def _spawn(self, run: _Run) -> subprocess.Popen:
         job_path = run.directory / JOB_FILE
         env = dict(os.environ)
-        threads = str(self.config.worker_threads)
+        threads = str(self._worker_threads())
         env.update(OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads, PYTHONUNBUFFERED="1")
         if self.python_path:
             env["PYTHONPATH"] = os.pathsep.join(
