@@ -44,7 +44,7 @@ def evaluate_domains(checkpoint: str | Path, progress: bool = True) -> dict[str,
     """Metrics of ``checkpoint`` per domain (KITTI AP R40; Waymo L1 as well on sim_waymo)."""
     from dadt_ros.data.kitti import KittiDataset
     from dadt_ros.data.shared_data import SharedDataMissing, kitti_0005_root
-    from dadt_ros.evaluate_model import evaluate_model
+    from dadt_ros.eval.runner import evaluate_model
     from dadt_ros.models.checkpoint import load_checkpoint
 
     model, _ = load_checkpoint(checkpoint)

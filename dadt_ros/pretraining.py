@@ -46,7 +46,7 @@ def run_pretraining(
     import torch
 
     from dadt_ros.data.kitti import KittiDataset
-    from dadt_ros.evaluate_model import evaluate_model
+    from dadt_ros.eval.runner import evaluate_model
     from dadt_ros.models import build_detector, load_config
     from dadt_ros.train import (
         AugmentConfig,

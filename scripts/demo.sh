@@ -46,7 +46,9 @@ import sys
 from pathlib import Path
 
 from dadt_ros.data.kitti import KittiDataset
-from dadt_ros.evaluate_model import load_model, parse_frame_range, predict_frames
+from dadt_ros.data.loading import parse_frame_range
+from dadt_ros.eval.runner import predict_frames
+from dadt_ros.models.checkpoint import load_model
 from dadt_ros.render import render_bev
 
 data, out, frames, fov = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3], bool(sys.argv[4])

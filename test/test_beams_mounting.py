@@ -32,7 +32,7 @@ def test_simulated_sensors_heights_are_recovered(sensor):
 
 
 def test_real_kitti_velodyne_sits_173_cm_up(kitti_0005):
-    from dadt_ros.evaluate_model import load_frames
+    from dadt_ros.data.loading import load_frames
 
     frames = load_frames(kitti_0005, frame_range=slice(0, 132, 11))
     # KITTI's setup page: the Velodyne HDL-64E is mounted 1.73 m above the ground

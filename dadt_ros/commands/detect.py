@@ -8,7 +8,7 @@ from pathlib import Path
 
 
 def frame_range(text: str) -> slice:
-    from dadt_ros.evaluate_model import parse_frame_range
+    from dadt_ros.data.loading import parse_frame_range
 
     try:
         return parse_frame_range(text)
@@ -87,12 +87,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def handler(args: argparse.Namespace) -> int:
     from dadt_ros.data.kitti import write_label
-    from dadt_ros.evaluate_model import (
-        detections_to_kitti,
-        iter_predictions,
-        load_frames,
-        load_model,
-    )
+    from dadt_ros.data.loading import load_frames
+    from dadt_ros.eval.kitti_results import detections_to_kitti
+    from dadt_ros.eval.runner import iter_predictions
+    from dadt_ros.models.checkpoint import load_model
 
     frames = load_frames(args.data, split=args.split, frame_range=args.frames, require_calib=True)
     model, meta = load_model(args.ckpt)

@@ -1,4 +1,5 @@
-"""``dadt eval``: score a checkpoint on labelled frames (KITTI AP R40 or Waymo LEVEL_1 AP/APH)."""
+"""``dadt eval``: score a checkpoint on labelled frames (KITTI AP R40 or Waymo LEVEL_1 AP/APH),
+or, with ``--pred``, the KITTI result files of any detector."""
 
 from __future__ import annotations
 
@@ -54,8 +55,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "scene as seen from M m lower. auto: the data's mounting height (estimated from its "
         "road points) minus the model's sensor profile's (DADT's --teacher-height align)",
     )
+    parser.add_argument(
+        "--pred",
+        type=Path,
+        metavar="PRED_DIR",
+        help="score the KITTI result files PRED_DIR/<frame id>.txt (label_2 columns plus a "
+        "score, as `dadt detect` or OpenPCDet write them) instead of running a model; every "
+        "selected frame needs a file (empty: no detections)",
+    )
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
     parser.set_defaults(func=handler)
+
+
+# Options that only make sense when our model runs: refused with --pred rather than ignored.
+_MODEL_ONLY = (
+    ("ckpt", "--ckpt"),
+    ("plbg_match", "--plbg-match"),
+    ("plbg_beams", "--plbg-beams"),
+    ("z_shift", "--z-shift"),
+)
 
 
 def z_shift(text: str) -> float | str:
@@ -78,21 +96,30 @@ def _cell(value: float | None, ceiling: float | None) -> str:
 
 
 def format_table(result: dict) -> str:
-    """The result of :func:`dadt_ros.evaluate_model.evaluate_model` as a readable table."""
+    """The result of :func:`dadt_ros.eval.runner.evaluate_model` (or of scoring result files)
+    as a readable table."""
     classes, ceiling = result["classes"], result["ceiling"]
     view = ", camera view only" if result.get("fov_only") else ""
-    head = (
-        f"{result['metric']} metric on {result['frames']} frames{view}: inference "
-        f"{result['seconds']:.1f} s ({result['frames_per_s']:.2f} frames/s)"
-    )
+    if "predictions" in result:
+        head = f"{result['metric']} metric on {result['frames']} frames{view}: result files in "
+        head += result["predictions"]
+    else:
+        head = (
+            f"{result['metric']} metric on {result['frames']} frames{view}: inference "
+            f"{result['seconds']:.1f} s ({result['frames_per_s']:.2f} frames/s)"
+        )
     lines = [head]
     height = result.get("height")
     if height:
         lines.append(f"clouds moved up {height['z_shift']:+.3f} m for the model (boxes moved back)")
     plbg = result.get("plbg")
     if plbg:
-        kept = f"the beams nearest {plbg['match']}" if plbg.get("match") else f"{plbg['beams']} beams"
-        lines.append(f"the model saw pseudo low-beam clouds ({kept}); the labels are the full scan's")
+        kept = (
+            f"the beams nearest {plbg['match']}" if plbg.get("match") else f"{plbg['beams']} beams"
+        )
+        lines.append(
+            f"the model saw pseudo low-beam clouds ({kept}); the labels are the full scan's"
+        )
     if result["metric"] == "kitti":
         lines.append(f"{'class':<12}{'AP R40':<8}{'easy':>18}{'moderate':>18}{'hard':>18}")
         for cls, metrics in classes.items():
@@ -109,9 +136,52 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def score_result_files(args: argparse.Namespace) -> dict:
+    """``--pred``: the KITTI result files of the selected frames, scored as ``dadt eval`` scores
+    our model (detections out of camera 2's view dropped with ``--fov-only``, and those below
+    ``--score-threshold``)."""
+    from dadt_ros.boxes import CLASS_NAMES
+    from dadt_ros.data.frame import Detections
+    from dadt_ros.data.loading import labels_only, load_frames
+    from dadt_ros.eval.camera_view import detections_in_view, frame_camera
+    from dadt_ros.eval.kitti_results import read_result_dir
+    from dadt_ros.eval.runner import score_predictions
+
+    frames = load_frames(args.data, split=args.split, frame_range=args.frames, require_calib=True)
+    frames = [labels_only(f) for f in frames]
+    detections = read_result_dir(args.pred, frames)
+    if args.score_threshold is not None:
+        keep = [d.scores >= args.score_threshold for d in detections]
+        detections = [
+            Detections(d.boxes[k], d.names[k], d.scores[k])
+            for d, k in zip(detections, keep, strict=True)
+        ]
+    if args.fov_only:
+        detections = [
+            detections_in_view(d, *frame_camera(f)) for d, f in zip(detections, frames, strict=True)
+        ]
+    result = score_predictions(frames, detections, args.metric, CLASS_NAMES, fov_only=args.fov_only)
+    result["predictions"] = str(args.pred)
+    return result
+
+
 def handler(args: argparse.Namespace) -> int:
+    if args.pred is not None:
+        given = [flag for name, flag in _MODEL_ONLY if getattr(args, name) is not None]
+        if given:
+            raise ValueError(f"--pred scores result files without a model: drop {', '.join(given)}")
+        result = score_result_files(args)
+        print(json.dumps(result) if args.json else format_table(result))
+        return 0
+    return _run_model(args)
+
+
+def _run_model(args: argparse.Namespace) -> int:
+    from dadt_ros.beams.low_beam import low_beam_frames
     from dadt_ros.beams.mounting import HeightShiftedModel, estimate_mount_height
-    from dadt_ros.evaluate_model import evaluate_model, load_frames, load_model, low_beam_frames
+    from dadt_ros.data.loading import load_frames
+    from dadt_ros.eval.runner import evaluate_model
+    from dadt_ros.models.checkpoint import load_model
     from dadt_ros.models.pretrained import default_checkpoint_path
     from dadt_ros.sim.profiles import PROFILES
 
@@ -132,7 +202,10 @@ def handler(args: argparse.Namespace) -> int:
                     f"--z-shift auto needs the model's sensor profile; {meta.sensor!r} is not one "
                     f"of {sorted(PROFILES)}: give the shift in metres"
                 )
-            shift = {"data_mount_height": target, "model_mount_height": PROFILES[meta.sensor].mount_height}
+            shift = {
+                "data_mount_height": target,
+                "model_mount_height": PROFILES[meta.sensor].mount_height,
+            }
             shift["z_shift"] = target - shift["model_mount_height"]
         else:
             shift = {"z_shift": args.z_shift}

@@ -210,7 +210,7 @@ def teacher_masks(
 
 def validation_score(model: Detector, frames: Sequence[LabelledFrame], metric: str) -> float:
     """Mean over classes with ground truth of the moderate 3D AP (KITTI) or L1 AP (Waymo)."""
-    from dadt_ros.evaluate_model import evaluate_model
+    from dadt_ros.eval.runner import evaluate_model
 
     result = evaluate_model(model, list(frames), metric=metric, progress=False)
     values = []

@@ -197,3 +197,10 @@ def load_checkpoint(
         extra=payload.get("extra", {}),
     )
     return model.eval(), meta
+
+
+def load_model(path: str | Path | None = None) -> tuple[Detector, CheckpointMeta]:
+    """:func:`load_checkpoint` of ``path``, or of the shipped checkpoint when None."""
+    from dadt_ros.models.pretrained import default_checkpoint_path
+
+    return load_checkpoint(default_checkpoint_path() if path is None else path)

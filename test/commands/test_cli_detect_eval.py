@@ -4,14 +4,18 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from dadt_ros import evaluate_model as core
+from dadt_ros.beams.low_beam import low_beam_frames
 from dadt_ros.beams.mounting import HeightShiftedModel
 from dadt_ros.boxes import CLASS_NAMES
 from dadt_ros.cli import main
 from dadt_ros.commands.eval import format_table
 from dadt_ros.data.frame import Detections
-from dadt_ros.data.kitti import camera_to_lidar_boxes, read_label
-from dadt_ros.models import load_checkpoint, pretrained
+from dadt_ros.data.kitti import boxes_to_kitti_camera, camera_to_lidar_boxes, read_label
+from dadt_ros.data.loading import load_frames
+from dadt_ros.eval.kitti_results import detections_to_kitti
+from dadt_ros.eval.predictions import evaluate_predictions, gt_oracle_ceiling, oracle_detections
+from dadt_ros.eval.runner import predict_frames
+from dadt_ros.models import checkpoint, load_checkpoint, pretrained
 from dadt_ros.sim.kitti_writer import write_kitti
 from dadt_ros.train.synthetic import save_tiny_checkpoint, synthetic_frames
 
@@ -48,7 +52,7 @@ class NoisyGroundTruth:
         rng = np.random.default_rng(7)
         self.queue = []
         for frame in frames:
-            truth = core.oracle_detections(frame)
+            truth = oracle_detections(frame)
             kept = rng.random(len(truth)) < 0.8
             boxes = truth.boxes[kept].copy()
             boxes[:, :2] += rng.normal(0.0, 0.15, size=(len(boxes), 2))
@@ -87,8 +91,8 @@ def test_detect_files_parse_and_match_the_predictions(sim_root, tiny_checkpoint,
     assert "wrote 3 result files" in capsys.readouterr().out
     assert sorted(p.name for p in out.iterdir()) == ["000001.txt", "000002.txt", "000003.txt"]
     model, _ = load_checkpoint(tiny_checkpoint)
-    frames = core.load_frames(sim_root, frame_range=slice(1, 4))
-    predicted = core.predict_frames(
+    frames = load_frames(sim_root, frame_range=slice(1, 4))
+    predicted = predict_frames(
         model, frames, score_threshold=0.05, fov_only=True, progress=False
     )
     assert sum(map(len, predicted)) > 0
@@ -98,21 +102,21 @@ def test_detect_files_parse_and_match_the_predictions(sim_root, tiny_checkpoint,
         assert (labels.truncated == -1).all() and (labels.occluded == -1).all()
         np.testing.assert_allclose(labels.score, det.scores, atol=1e-6)
         np.testing.assert_allclose(
-            labels.bbox, core.detections_to_kitti(det, frame).bbox, atol=6e-3
+            labels.bbox, detections_to_kitti(det, frame).bbox, atol=6e-3
         )
         np.testing.assert_allclose(back.boxes[:, :6], det.boxes[:, :6], atol=1e-5)
 
 
 def test_detect_and_eval_give_the_same_ap(sim_root, tmp_path, capsys, monkeypatch):
-    frames = list(core.load_frames(sim_root))
+    frames = list(load_frames(sim_root))
     meta = SimpleNamespace(sensor="noisy-truth", weights_sha256="0" * 64)
-    monkeypatch.setattr(core, "load_model", lambda path=None: (NoisyGroundTruth(frames), meta))
+    monkeypatch.setattr(checkpoint, "load_model", lambda path=None: (NoisyGroundTruth(frames), meta))
     monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
     out = tmp_path / "pred"
     assert main(["detect", "--data", str(sim_root), "--out", str(out), "--fov-only"]) == 0
     assert main(["eval", "--data", str(sim_root), "--fov-only", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    rescored = core.evaluate_predictions(frames, _read_results(out, frames), fov_only=True)
+    rescored = evaluate_predictions(frames, _read_results(out, frames), fov_only=True)
     values = []
     for cls, metrics in result["classes"].items():
         for key, levels in metrics.items():
@@ -120,7 +124,7 @@ def test_detect_and_eval_give_the_same_ap(sim_root, tmp_path, capsys, monkeypatc
                 assert value == pytest.approx(rescored["classes"][cls][key][level], abs=1e-6)
                 values.append(value)
     assert any(v is not None and 0 < v < 100 for v in values)
-    assert result["ceiling"] == core.gt_oracle_ceiling(frames, fov_only=True)
+    assert result["ceiling"] == gt_oracle_ceiling(frames, fov_only=True)
 
 
 def test_eval_json_and_table_with_a_real_checkpoint(sim_root, tiny_checkpoint, capsys):
@@ -200,22 +204,22 @@ def hdl64_root(tmp_path_factory):
 def test_low_beam_frames_keep_labels_and_a_subset_of_the_points(hdl64_root):
     from dadt_ros.sim.profiles import PROFILES
 
-    frames = list(core.load_frames(hdl64_root))
-    low = list(core.low_beam_frames(frames, source_elevations_deg=PROFILES["pandar40"].elevations_deg))
+    frames = list(load_frames(hdl64_root))
+    low = list(low_beam_frames(frames, source_elevations_deg=PROFILES["pandar40"].elevations_deg))
     for full, sparse in zip(frames, low, strict=True):
         assert 0.3 * len(full.points) < len(sparse.points) < 0.8 * len(full.points)
         assert len(np.unique(sparse.ring)) < len(np.unique(full.ring))
         assert set(map(tuple, sparse.points)) <= set(map(tuple, full.points))
         np.testing.assert_array_equal(sparse.boxes, full.boxes)
         np.testing.assert_array_equal(sparse.names, full.names)
-    even = next(core.low_beam_frames(frames[:1], target_beams=16))
+    even = next(low_beam_frames(frames[:1], target_beams=16))
     assert len(np.unique(even.ring)) == 16
 
 
 def test_eval_on_the_teachers_low_beam_view(hdl64_root, tmp_path, capsys, monkeypatch):
     model = CountingModel()
     meta = SimpleNamespace(sensor="counting", weights_sha256="0" * 64)
-    monkeypatch.setattr(core, "load_model", lambda path=None: (model, meta))
+    monkeypatch.setattr(checkpoint, "load_model", lambda path=None: (model, meta))
     monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
     data = ["eval", "--data", str(hdl64_root)]
     assert main([*data, "--json"]) == 0
@@ -261,7 +265,7 @@ def test_height_shifted_model_moves_clouds_up_and_boxes_back():
 def test_eval_z_shift_given_or_estimated(hdl64_root, tmp_path, capsys, monkeypatch):
     model = RecordingModel()
     meta = SimpleNamespace(sensor="pandar40", weights_sha256="0" * 64)
-    monkeypatch.setattr(core, "load_model", lambda path=None: (model, meta))
+    monkeypatch.setattr(checkpoint, "load_model", lambda path=None: (model, meta))
     monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
     data = ["eval", "--data", str(hdl64_root), "--json"]
     assert main(data) == 0
@@ -282,3 +286,82 @@ def test_eval_z_shift_given_or_estimated(hdl64_root, tmp_path, capsys, monkeypat
     with pytest.raises(SystemExit):
         main([*data, "--z-shift", "high"])
     assert "metres or 'auto'" in capsys.readouterr().err
+
+
+def _write_openpcdet_style(pred_dir, frames, detections):
+    """Result files as OpenPCDet's KITTI dataset writes them (its own column formatting, not
+    our writer): ``name -1 -1 alpha x1 y1 x2 y2 h w l x y z ry score``, 4 decimals."""
+    pred_dir.mkdir(parents=True, exist_ok=True)
+    for frame, det in zip(frames, detections, strict=True):
+        labels = boxes_to_kitti_camera(det.boxes, frame.meta["calib"], det.names, det.scores)
+        rows = []
+        for i in range(len(labels)):
+            numbers = [labels.alpha[i], *labels.bbox[i], *labels.dimensions[i]]
+            numbers += [*labels.location[i], labels.rotation_y[i], labels.score[i]]
+            rows.append(f"{labels.names[i]} -1 -1 " + " ".join(f"{v:.4f}" for v in numbers))
+        (pred_dir / f"{frame.frame_id}.txt").write_text("".join(r + "\n" for r in rows))
+
+
+def test_eval_pred_scores_foreign_result_files_like_our_model(sim_root, tmp_path, capsys, monkeypatch):
+    frames = list(load_frames(sim_root))
+    meta = SimpleNamespace(sensor="noisy-truth", weights_sha256="0" * 64)
+    monkeypatch.setattr(checkpoint, "load_model", lambda path=None: (NoisyGroundTruth(frames), meta))
+    monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
+    assert main(["eval", "--data", str(sim_root), "--json"]) == 0
+    ours = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    pred = tmp_path / "openpcdet"
+    _write_openpcdet_style(pred, frames, NoisyGroundTruth(frames).queue)
+    assert main(["eval", "--data", str(sim_root), "--pred", str(pred), "--json"]) == 0
+    theirs = json.loads(capsys.readouterr().out)
+    assert theirs["predictions"] == str(pred) and "seconds" not in theirs
+    assert theirs["frames"] == N_FRAMES and theirs["ceiling"] == ours["ceiling"]
+    values = []
+    for cls, metrics in ours["classes"].items():
+        for key, levels in metrics.items():
+            for level, value in levels.items():
+                # 4 decimals in the files move boxes by < 1 mm: the same matches, the same AP
+                assert theirs["classes"][cls][key][level] == pytest.approx(value, abs=1e-6)
+                values.append(value)
+    assert any(v is not None and 0 < v < 100 for v in values)
+    assert main(["eval", "--data", str(sim_root), "--pred", str(pred)]) == 0
+    assert f"result files in {pred}" in capsys.readouterr().out
+
+
+def test_eval_pred_perfect_files_reach_the_ceiling_and_threshold_filters(sim_root, tmp_path, capsys):
+    frames = list(load_frames(sim_root, frame_range=slice(0, 3)))
+    pred = tmp_path / "truth"
+    truth = [oracle_detections(f) for f in frames]
+    for det in truth:
+        det.scores[:] = 0.5
+    _write_openpcdet_style(pred, frames, truth)
+    (pred / "999999.txt").write_text("garbage that is never read\n")  # not a selected frame
+    data = ["eval", "--data", str(sim_root), "--frames", "0:3", "--pred", str(pred), "--json"]
+    assert main([*data, "--fov-only"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["fov_only"] and result["classes"] == result["ceiling"]
+    assert result["ceiling"] == gt_oracle_ceiling(frames, fov_only=True)
+    assert main([*data, "--score-threshold", "0.6"]) == 0  # every detection dropped
+    dropped = json.loads(capsys.readouterr().out)["classes"]["Car"]["3d_r40"]
+    assert set(dropped.values()) == {0.0}
+
+
+def test_eval_pred_bad_files_and_options_fail_clearly(sim_root, tiny_checkpoint, tmp_path, capsys):
+    frames = list(load_frames(sim_root, frame_range=slice(0, 2)))
+    pred = tmp_path / "pred"
+    _write_openpcdet_style(pred, frames, [oracle_detections(f) for f in frames])
+    data = ["eval", "--data", str(sim_root), "--frames", "0:2", "--pred", str(pred)]
+    assert main([*data, "--ckpt", str(tiny_checkpoint), "--plbg-beams", "16"]) == 1
+    assert "drop --ckpt, --plbg-beams" in capsys.readouterr().err
+    assert main(["eval", "--data", str(sim_root), "--pred", str(pred)]) == 1  # 5 frames, 2 files
+    assert "3 of 5 frames have no result file, e.g. 000002.txt" in capsys.readouterr().err
+    assert main([*data[:-1], str(tmp_path / "absent")]) == 1
+    assert "no such directory of KITTI result files" in capsys.readouterr().err
+    first = pred / f"{frames[0].frame_id}.txt"
+    first.write_text(" ".join(first.read_text().splitlines()[0].split()[:15]) + "\n")
+    assert main(data) == 1
+    assert "no score column" in capsys.readouterr().err
+    (pred / f"{frames[1].frame_id}.txt").write_text("")  # an empty file: no detections
+    first.unlink()
+    (pred / f"{frames[0].frame_id}.txt").write_text("")
+    assert main([*data, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["classes"]["Car"]["3d_r40"]["moderate"] == 0.0

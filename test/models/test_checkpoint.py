@@ -4,9 +4,15 @@ import zipfile
 import pytest
 import torch
 
-from dadt_ros.models import CheckpointError, build_detector, load_checkpoint, save_checkpoint
-from dadt_ros.models.checkpoint import read_checkpoint
-from dadt_ros.train.synthetic import synthetic_frames, tiny_model_config
+from dadt_ros.models import (
+    CheckpointError,
+    build_detector,
+    load_checkpoint,
+    pretrained,
+    save_checkpoint,
+)
+from dadt_ros.models.checkpoint import load_model, read_checkpoint
+from dadt_ros.train.synthetic import save_tiny_checkpoint, synthetic_frames, tiny_model_config
 
 
 @pytest.fixture(autouse=True)
@@ -132,3 +138,20 @@ def test_save_refuses_values_weights_only_loading_could_not_restore(tmp_path):
             sensor="x",
             data_summary={},
         )
+
+
+def test_missing_shipped_checkpoint_says_how_to_make_it(monkeypatch):
+    monkeypatch.setattr(pretrained, "SHIPPED_CHECKPOINT", "no_such_model.pt")
+    with pytest.raises(
+        FileNotFoundError, match="shipped model .*no_such_model.pt is missing.*dadt pretrain"
+    ):
+        pretrained.default_checkpoint_path()
+    with pytest.raises(FileNotFoundError, match="no_such_model.pt is missing"):
+        load_model()
+
+
+def test_load_model_reads_the_named_checkpoint(tmp_path):
+    path = save_tiny_checkpoint(tmp_path / "tiny.pt")
+    model, meta = load_model(path)
+    assert meta.weights_sha256 == read_checkpoint(path)["weights_sha256"]
+    assert not model.training

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 from collections import Counter
 from collections.abc import Sequence
 from typing import Any
@@ -12,6 +11,7 @@ import numpy as np
 
 from dadt_ros.dadt.experiments.targets import TargetData
 from dadt_ros.data.frame import Detections, LabelledFrame
+from dadt_ros.data.loading import labels_only
 
 
 def summarise(results: dict[str, Any], classes: Sequence[str]) -> dict[str, float | None]:
@@ -51,29 +51,21 @@ def evaluate_on(
     model: Any, data: TargetData, fov_only: bool, batch_size: int = 4
 ) -> dict[str, Any]:
     """Predict once on the target's evaluation frames and score every metric of the target."""
-    from dadt_ros.evaluate_model import evaluate_predictions, gt_oracle_ceiling, iter_predictions
+    from dadt_ros.eval.runner import predict_labels_only, score_predictions
 
     classes = data.target.classes
-    labels_only, detections = [], []
-    started = time.perf_counter()
-    for frame, det in iter_predictions(
+    frames, detections, seconds = predict_labels_only(
         model, data.evaluation, fov_only=fov_only, batch_size=batch_size, progress=False
-    ):
-        labels_only.append(_labels_only(frame))
-        detections.append(det)
-    seconds = time.perf_counter() - started
+    )
     results: dict[str, Any] = {
-        "frames": len(labels_only),
+        "frames": len(frames),
         "seconds": seconds,
-        "frames_per_s": len(labels_only) / max(seconds, 1e-9),
+        "frames_per_s": len(frames) / max(seconds, 1e-9),
         "fov_only": fov_only,
     }
     for metric in data.target.metrics:
-        scored = evaluate_predictions(labels_only, detections, metric, classes, fov_only=fov_only)
-        results[metric] = {
-            "classes": scored["classes"],
-            "ceiling": gt_oracle_ceiling(labels_only, metric, classes, fov_only=fov_only),
-        }
+        scored = score_predictions(frames, detections, metric, classes, fov_only=fov_only)
+        results[metric] = {"classes": scored["classes"], "ceiling": scored["ceiling"]}
     results["summary"] = summarise(results, classes)
     return results
 
@@ -89,7 +81,9 @@ def pseudo_label(
     """``frames`` with their labels replaced by the model's detections of score >= threshold
     (on the whole cloud), and how good those labels are against the true ones: KITTI 3D AP R40
     moderate, scored in camera 2's view when ``in_view`` (as the evaluations are)."""
-    from dadt_ros.evaluate_model import evaluate_predictions, in_camera_view, iter_predictions
+    from dadt_ros.eval.camera_view import detections_in_view, frame_camera
+    from dadt_ros.eval.predictions import evaluate_predictions
+    from dadt_ros.eval.runner import iter_predictions
 
     out, truth, kept = [], [], []
     for frame, det in iter_predictions(model, frames, batch_size=4, progress=False):
@@ -106,10 +100,9 @@ def pseudo_label(
                 truncation=None,
             )
         )
-        truth.append(_labels_only(frame))
+        truth.append(labels_only(frame))
         if in_view and len(chosen):
-            seen = in_camera_view(chosen.boxes, frame.meta["calib"], frame.meta["image_size"])
-            chosen = Detections(chosen.boxes[seen], chosen.names[seen], chosen.scores[seen])
+            chosen = detections_in_view(chosen, *frame_camera(frame))
         kept.append(chosen)
     quality = evaluate_predictions(truth, kept, "kitti", classes, fov_only=in_view)["classes"]
     stats = {
@@ -121,7 +114,3 @@ def pseudo_label(
     }
     return out, stats
 
-
-def _labels_only(frame: LabelledFrame) -> LabelledFrame:
-    """The frame without its points, so scoring does not hold every scan."""
-    return dataclasses.replace(frame, points=np.zeros((0, 4), np.float32), ring=None)

@@ -18,7 +18,7 @@ from dadt_ros.dadt.experiments.protocol import (
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.kitti import KittiDataset, read_label
 from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
-from dadt_ros.evaluate_model import KittiFrames
+from dadt_ros.data.loading import KittiFrames
 
 
 @dataclass

@@ -6,7 +6,6 @@ from dadt_ros.data.frame import Detections
 from dadt_ros.data.kitti import (
     KittiCalib,
     KittiDataset,
-    KittiFormatError,
     KittiLabels,
     boxes_to_kitti_camera,
     camera_to_lidar_boxes,
@@ -14,23 +13,15 @@ from dadt_ros.data.kitti import (
     write_calib,
     write_label,
 )
+from dadt_ros.data.loading import load_frames
 from dadt_ros.data.pointfiles import write_kitti_bin
 from dadt_ros.eval import EvaluationError
+from dadt_ros.eval.camera_view import in_camera_view, prepare_points, restrict_to_camera_view
 from dadt_ros.eval.image_boxes import image_boxes
-from dadt_ros.evaluate_model import (
-    detections_to_kitti,
-    evaluate_model,
-    evaluate_predictions,
-    gt_oracle_ceiling,
-    in_camera_view,
-    load_frames,
-    oracle_detections,
-    parse_frame_range,
-    predict_frames,
-    prepare_points,
-    restrict_to_camera_view,
-)
-from dadt_ros.models import load_checkpoint, pretrained
+from dadt_ros.eval.kitti_results import detections_to_kitti
+from dadt_ros.eval.predictions import evaluate_predictions, gt_oracle_ceiling, oracle_detections
+from dadt_ros.eval.runner import evaluate_model, predict_frames
+from dadt_ros.models import load_checkpoint
 from dadt_ros.sim.kitti_writer import calib_matrices
 from dadt_ros.train.synthetic import save_tiny_checkpoint, synthetic_frames
 
@@ -115,16 +106,6 @@ def _scored(frames, cls, level):
         diff = f.difficulty
         total += int(((f.names == cls) & visible & (diff >= 0) & (diff <= level)).sum())
     return total
-
-
-def test_parse_frame_range():
-    assert parse_frame_range("2:5") == slice(2, 5)
-    assert parse_frame_range(":5") == slice(None, 5)
-    assert parse_frame_range("3:") == slice(3, None)
-    assert parse_frame_range("7") == slice(7, 8)
-    for bad in ("5:2", "a:b", "-1:3", "", "3:3"):
-        with pytest.raises(ValueError, match="frame range"):
-            parse_frame_range(bad)
 
 
 def test_ground_truth_model_scores_exactly_the_oracle_ceiling(kitti_root):
@@ -220,30 +201,6 @@ def test_tiny_detector_runs_over_the_frames(kitti_root, tiny_checkpoint):
         np.testing.assert_allclose(a.scores, b.scores, atol=1e-2)
 
 
-def test_load_frames_selects_and_refuses_bad_input(kitti_root, tmp_path):
-    frames = load_frames(kitti_root, frame_range=slice(1, 3))
-    assert [f.frame_id for f in frames] == ["000001", "000002"]
-    with pytest.raises(ValueError, match="no frames selected"):
-        load_frames(kitti_root, frame_range=slice(10, 12))
-    broken = write_synthetic_kitti(tmp_path / "broken", count=2)
-    (broken / "training" / "calib" / "000001.txt").unlink()
-    with pytest.raises(
-        KittiFormatError, match="1 frame\\(s\\) have no calibration file, e.g. 000001"
-    ):
-        load_frames(broken)
-    assert len(load_frames(broken, frame_range=slice(0, 1))) == 1
-    with pytest.raises(FileNotFoundError, match="not a KITTI object-layout root"):
-        load_frames(tmp_path)
-
-
-def test_waymo_record_without_points_is_refused(shared_data):
-    record = shared_data / "waymo" / "val.tfrecord"
-    with pytest.raises(ValueError, match="holds no LiDAR points"):
-        list(load_frames(record))
-    with pytest.raises(ValueError, match="no KITTI camera calibration"):
-        load_frames(record, require_calib=True)
-
-
 def test_unknown_metric_and_missing_calib_are_clear_errors(kitti_root):
     frames = load_frames(kitti_root)
     dets = [Detections() for _ in frames]
@@ -253,14 +210,6 @@ def test_unknown_metric_and_missing_calib_are_clear_errors(kitti_root):
     frame.meta.pop("calib")
     with pytest.raises(ValueError, match="has no camera calibration"):
         predict_frames(GroundTruthModel([frame]), [frame], fov_only=True, progress=False)
-
-
-def test_missing_shipped_checkpoint_says_how_to_make_it(monkeypatch):
-    monkeypatch.setattr(pretrained, "SHIPPED_CHECKPOINT", "no_such_model.pt")
-    with pytest.raises(
-        FileNotFoundError, match="shipped model .*no_such_model.pt is missing.*dadt pretrain"
-    ):
-        pretrained.default_checkpoint_path()
 
 
 def test_real_kitti_0005_three_frames(kitti_0005, tiny_checkpoint):
