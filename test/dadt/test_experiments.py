@@ -12,7 +12,7 @@ import torch
 from dadt_ros.cli import main
 from dadt_ros.dadt.experiments import protocol as protocols
 from dadt_ros.dadt.experiments.cells import CellRunner, CellStore
-from dadt_ros.dadt.experiments.plans import figure_models, plan_lambdas, plan_table1
+from dadt_ros.dadt.experiments.plans import figure_models
 from dadt_ros.dadt.experiments.protocol import (
     Protocol,
     ProtocolError,
@@ -22,6 +22,8 @@ from dadt_ros.dadt.experiments.protocol import (
 )
 from dadt_ros.dadt.experiments.report import aggregate, compare
 from dadt_ros.dadt.experiments.runner import run_experiments, write_report
+from dadt_ros.dadt.experiments.studies.lambdas import plan as plan_lambdas
+from dadt_ros.dadt.experiments.studies.table1 import plan as plan_table1
 from dadt_ros.dadt.experiments.targets import real_split
 from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
 from dadt_ros.models.checkpoint import save_checkpoint

@@ -18,12 +18,11 @@ from typing import Any
 
 from dadt_ros.dadt.experiments.cells import CellRunner, CellStore, atomic_write_json
 from dadt_ros.dadt.experiments.claims import Claims
-from dadt_ros.dadt.experiments.figure_run import FIGURES_FILE, make_figures, section_figures
 from dadt_ros.dadt.experiments.protocol import REAL_BLOCK, SOURCE_BEAMS, VAL_FRACTION, Protocol
+from dadt_ros.dadt.experiments.registry import experiments
 from dadt_ros.dadt.experiments.report import render
-from dadt_ros.dadt.experiments.tables import EXPERIMENTS
 
-ORDER = ("table1", "real", "ablation", "lambdas", "height", "continual", "semi", "figures")
+ORDER = tuple(experiments())  # by registered position; run_experiments reads the registry anew
 NAMES = (*ORDER, "all")
 PROTOCOLS_FILE = "protocols.json"
 TARGETS_FILE = "targets.json"
@@ -77,16 +76,18 @@ def run_experiments(
     log: Callable[[str], None] | None = None,
     worker: tuple[int, int] | None = None,
 ) -> tuple[Path, CellRunner]:
-    """Run ``names`` (``all`` = every experiment, in :data:`ORDER`); returns the report path and
+    """Run ``names`` (``all`` = every registered experiment, in order); returns the report path and
     the runner (its ``finetunes`` counts the finetunes this call ran). ``worker=(i, n)``: this is
     worker ``i`` of ``n`` sharing ``out_dir``; it skips cells another live worker holds, an
     experiment is "done" once all ``n`` have passed it, and only worker 0 draws figures."""
-    unknown = [n for n in names if n not in NAMES]
+    registered = experiments()
+    known = (*registered, "all")
+    unknown = [n for n in names if n not in known]
     if unknown or not names:
-        raise ValueError(f"unknown experiment(s) {unknown}; choose from {list(NAMES)}")
+        raise ValueError(f"unknown experiment(s) {unknown}; choose from {list(known)}")
     if worker is not None and not (worker[1] >= 1 and 0 <= worker[0] < worker[1]):
         raise ValueError(f"worker must be (i, n) with 0 <= i < n, got {worker}")
-    selected = ORDER if "all" in names else tuple(n for n in ORDER if n in names)
+    selected = tuple(n for n in registered if "all" in names or n in names)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     source = resolve_source(init, protocol, out_dir)
@@ -103,14 +104,15 @@ def run_experiments(
     )
     index, count = worker or (0, 1)
     for name in selected:
+        experiment = registered[name]
         _mark(out_dir, name, protocol, index, count, finished=False)
         try:
-            runner.run(EXPERIMENTS[name].plan(protocol))
-            if name == "figures" and index == 0:
-                make_figures(runner, protocol, out_dir, force)
+            runner.run(experiment.plan(protocol))
+            if experiment.after_cells is not None and index == 0:
+                experiment.after_cells(runner, protocol, out_dir, force)
             _mark(out_dir, name, protocol, index, count, finished=True)
         except FileNotFoundError as error:
-            if name != "real" or len(selected) == 1:
+            if not experiment.skip_without_data or len(selected) == 1:
                 raise
             runner.log(f"{name}: skipped ({error})")
             _mark(out_dir, name, protocol, index, count, True, f"skipped: {error}")
@@ -289,28 +291,24 @@ def write_report(out_dir: str | Path) -> Path:
         raise FileNotFoundError(f"{out_dir / PROTOCOLS_FILE} not found: no experiment ran there")
     all_cells = CellStore(out_dir).all()
     info = _load_json(out_dir / TARGETS_FILE)
-    figures = _load_json(out_dir / FIGURES_FILE) or None
+    registered = experiments()
+    # Each experiment's protocol, read once (in order; names no longer registered are left out).
+    ran = {
+        name: Protocol.from_json(protocols[name]["protocol"])
+        for name in registered
+        if name in protocols
+    }
     sections, rows, used = [], [], []
-    for name in ORDER:
-        if name not in protocols:
-            continue
-        protocol = Protocol.from_json(protocols[name]["protocol"])
+    for name, protocol in ran.items():
         cells = fresh_cells(all_cells, protocol)
-        if name == "figures":
-            section = section_figures(protocol, out_dir, figures)
-        else:
-            section = EXPERIMENTS[name].section(protocol, cells, out_dir, info)
+        section = registered[name].report_section(protocol, cells, out_dir, info)
         status = protocols[name]["status"]
         if status != "done":
             section.blocks.insert(0, f"*Status: {status}.*")
         sections.append(section)
         if protocol not in used:
             used.append(protocol)
-            title = ", ".join(
-                n
-                for n in ORDER
-                if n in protocols and Protocol.from_json(protocols[n]["protocol"]) == protocol
-            )
+            title = ", ".join(n for n, p in ran.items() if p == protocol)
             rows += [(f"**{title}**", "")] + protocol_rows(protocol)
     report = out_dir / "report.md"
     report.write_text(render(sections, rows, _preface(all_cells, protocols)))

@@ -17,8 +17,8 @@ from dadt_ros.dadt.experiments.protocol import (
 )
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.kitti import KittiDataset, read_label
-from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
 from dadt_ros.data.loading import KittiFrames
+from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
 
 
 @dataclass
