@@ -22,6 +22,8 @@ demo: setup
 
 lint: setup
 	$(VENV)/bin/ruff check dadt_ros test benchmarks
+	$(VENV)/bin/mypy --config-file mypy.ini
+	$(VENV)/bin/ruff format --check dadt_ros test benchmarks
 
 test: lint
 	$(VENV)/bin/pytest $(PYTEST_ARGS)
@@ -30,4 +32,4 @@ bench: setup
 	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf build install log .cache .pytest_cache .ruff_cache
+	rm -rf build install log .cache .pytest_cache .ruff_cache .mypy_cache

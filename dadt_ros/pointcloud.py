@@ -211,9 +211,12 @@ def _float32_block(points: np.ndarray, names: list[str]) -> np.ndarray | None:
     (the usual x, y, z, intensity layout): one strided copy instead of one per column."""
     if not len(points) or not points.flags.c_contiguous:
         return None
-    first, start = points.dtype.fields[names[0]][:2]
+    fields = points.dtype.fields
+    if fields is None:  # not a structured array: nothing to view
+        return None
+    first, start = fields[names[0]][:2]
     for index, name in enumerate(names):
-        dtype, offset = points.dtype.fields[name][:2]
+        dtype, offset = fields[name][:2]
         if (
             dtype != first
             or dtype.kind != "f"
@@ -288,12 +291,11 @@ def dtype_to_fields(dtype: np.dtype) -> tuple[list[PointFieldData], bool]:
 
     All multi-byte fields must share one byte order (the message has one ``is_bigendian``).
     """
-    if dtype.names is None:
+    if dtype.names is None or dtype.fields is None:
         raise PointCloudError(f"need a structured array, got dtype {dtype}")
     fields: list[PointFieldData] = []
     orders: set[bool] = set()
-    for name in dtype.names:
-        sub, offset = dtype.fields[name][:2]
+    for name, (sub, offset, *_) in dtype.fields.items():
         base, shape = (sub.base, sub.shape) if sub.subdtype else (sub, ())
         if len(shape) > 1:
             raise PointCloudError(f"field {name!r} has shape {shape}; only 1-D sub-arrays map")

@@ -88,8 +88,8 @@ class BlockClusters:
         if len(centres) < 2:
             return centres
         table = self._sector_counts(centres)
-        centres = list(centres)
-        while len(centres) > 1:
+        merged = list(centres)
+        while len(merged) > 1:
             total = table.sum(axis=1)
             present = table >= np.maximum(2.0, 0.1 * total[:, None] / _AZIMUTH_SECTORS)
             first_smaller = total[:-1] <= total[1:]
@@ -102,14 +102,14 @@ class BlockClusters:
             split = np.flatnonzero(contained < _SPLIT_CONTAINMENT)
             if split.size == 0:
                 break
-            i = int(split[np.argmin(np.diff(centres)[split])])
-            centres[i] = (centres[i] * total[i] + centres[i + 1] * total[i + 1]) / max(
+            i = int(split[np.argmin(np.diff(merged)[split])])
+            merged[i] = (merged[i] * total[i] + merged[i + 1] * total[i + 1]) / max(
                 total[i] + total[i + 1], 1.0
             )
             table[i] += table[i + 1]
-            del centres[i + 1]
+            del merged[i + 1]
             table = np.delete(table, i + 1, axis=0)
-        return np.asarray(centres)
+        return np.asarray(merged)
 
     def _with_count(self, num_beams: int) -> np.ndarray:
         """Natural centres merged (closest pair first) or split (widest beam first) to a count."""

@@ -24,6 +24,7 @@ clustering finds them.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -128,7 +129,7 @@ class SensorGeometry:
         tangent, block = self.corrected_tangent(x, y, z)
         return np.arctan(tangent), block
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary: heights (m), boundary (deg), offset range (m)."""
         return {
             "block_heights_m": [round(h, 4) for h in self.heights],

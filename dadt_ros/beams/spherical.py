@@ -29,7 +29,8 @@ def check_points(points: np.ndarray, min_points: int = 1) -> np.ndarray:
 
 def xyz64(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """x, y, z columns as float64 (float32 loses ~1e-7 rad in the angles, noticeable at 0.01 deg)."""
-    return tuple(np.asarray(points[:, i], dtype=np.float64) for i in range(3))
+    x, y, z = (np.asarray(points[:, i], dtype=np.float64) for i in range(3))
+    return x, y, z
 
 
 def spherical(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

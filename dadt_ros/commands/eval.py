@@ -180,7 +180,7 @@ def _run_model(args: argparse.Namespace) -> int:
     from dadt_ros.beams.low_beam import low_beam_frames
     from dadt_ros.beams.mounting import HeightShiftedModel, estimate_mount_height
     from dadt_ros.data.loading import load_frames
-    from dadt_ros.eval.runner import evaluate_model
+    from dadt_ros.eval.runner import PointDetector, evaluate_model
     from dadt_ros.models.checkpoint import load_model
     from dadt_ros.models.pretrained import default_checkpoint_path
     from dadt_ros.sim.profiles import PROFILES
@@ -191,7 +191,8 @@ def _run_model(args: argparse.Namespace) -> int:
         elevations = PROFILES[args.plbg_match].elevations_deg if args.plbg_match else None
         frames = low_beam_frames(frames, args.plbg_beams, elevations)
     checkpoint = args.ckpt if args.ckpt is not None else default_checkpoint_path()
-    model, meta = load_model(checkpoint)
+    detector, meta = load_model(checkpoint)
+    model: PointDetector = detector
     shift = None
     if args.z_shift is not None:
         if args.z_shift == "auto":

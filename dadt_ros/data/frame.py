@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -33,7 +34,7 @@ class LabelledFrame:
     truncation: np.ndarray | None = None
     ring: np.ndarray | None = None
     stamp_ns: int = 0
-    meta: dict = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.points = np.ascontiguousarray(self.points, dtype=np.float32)
@@ -59,7 +60,7 @@ class LabelledFrame:
             points=self.points,
             boxes=self.boxes[keep],
             names=self.names[keep],
-            difficulty=self.difficulty[keep],
+            difficulty=pick(self.difficulty),
             num_points=pick(self.num_points),
             occlusion=pick(self.occlusion),
             truncation=pick(self.truncation),

@@ -21,6 +21,7 @@ import json
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -179,7 +180,7 @@ class KittiDataset:
         png = self.training / "image_2" / f"{frame_id}.png"
         return read_png_size(png) if png.is_file() else DEFAULT_IMAGE_SIZE
 
-    def _sim_meta(self, frame_id: str, n_labels: int) -> dict | None:
+    def _sim_meta(self, frame_id: str, n_labels: int) -> dict[str, Any] | None:
         path = self.training / "sim_meta" / f"{frame_id}.json"
         if not path.is_file():
             return None

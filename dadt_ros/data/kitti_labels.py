@@ -223,7 +223,7 @@ def _image_boxes(boxes: np.ndarray, calib: KittiCalib, image_size: tuple[int, in
 def boxes_to_kitti_camera(
     boxes: np.ndarray,
     calib: KittiCalib,
-    names: Sequence[str],
+    names: Sequence[str] | np.ndarray,
     scores: np.ndarray | None = None,
     image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE,
 ) -> KittiLabels:
@@ -235,9 +235,9 @@ def boxes_to_kitti_camera(
     occlusion are unknown for detections and written as -1, as the devkit expects.
     """
     b = as_boxes(boxes)
-    names = np.asarray(list(names), dtype=object)
-    if len(names) != len(b):
-        raise ValueError(f"{len(names)} names for {len(b)} boxes")
+    name_array = np.asarray(list(names), dtype=object)
+    if len(name_array) != len(b):
+        raise ValueError(f"{len(name_array)} names for {len(b)} boxes")
     if scores is not None:
         scores = np.asarray(scores, dtype=np.float64).reshape(-1)
         if len(scores) != len(b):
@@ -248,7 +248,7 @@ def boxes_to_kitti_camera(
     centre_cam = calib.lidar_to_cam(b[:, :3]) if len(b) else np.zeros((0, 3))
     alpha = wrap_angle(rotation_y - np.arctan2(centre_cam[:, 0], centre_cam[:, 2]))
     return KittiLabels(
-        names=names,
+        names=name_array,
         truncated=np.full(len(b), -1.0),
         occluded=np.full(len(b), -1, dtype=np.int64),
         alpha=alpha,

@@ -28,9 +28,14 @@ _EDGES = np.array(
 class CameraCalib(Protocol):
     """Anything with KITTI's calibration matrices (e.g. ``dadt_ros.data.kitti.KittiCalib``)."""
 
-    P2: np.ndarray
-    R0_rect: np.ndarray
-    Tr_velo_to_cam: np.ndarray
+    @property
+    def P2(self) -> np.ndarray: ...
+
+    @property
+    def R0_rect(self) -> np.ndarray: ...
+
+    @property
+    def Tr_velo_to_cam(self) -> np.ndarray: ...
 
 
 def lidar_to_image_matrix(calib: CameraCalib) -> np.ndarray:

@@ -88,7 +88,8 @@ def _candidate_pairs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarr
     radius_a = 0.5 * np.hypot(a[:, 3], a[:, 4])
     radius_b = 0.5 * np.hypot(b[:, 3], b[:, 4])
     dist = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
-    return np.nonzero(dist < radius_a[:, None] + radius_b[None, :])
+    rows, cols = np.nonzero(dist < radius_a[:, None] + radius_b[None, :])
+    return rows, cols
 
 
 def bev_intersection_blocks(
@@ -139,7 +140,9 @@ def _ratio(inter: np.ndarray, size_a: np.ndarray, size_b: np.ndarray) -> np.ndar
     return np.clip(iou, 0.0, 1.0)
 
 
-def _bev_and_3d(a: np.ndarray, b: np.ndarray, inter_area: np.ndarray) -> tuple[np.ndarray, ...]:
+def _bev_and_3d(
+    a: np.ndarray, b: np.ndarray, inter_area: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     top = np.minimum(a[:, None, 2] + a[:, None, 5] / 2, b[None, :, 2] + b[None, :, 5] / 2)
     bottom = np.maximum(a[:, None, 2] - a[:, None, 5] / 2, b[None, :, 2] - b[None, :, 5] / 2)
     inter = inter_area * np.maximum(top - bottom, 0.0)
@@ -153,9 +156,9 @@ def iou_bev_3d_blocks(
     blocks: Sequence[tuple[np.ndarray, np.ndarray]],
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """``(iou_bev, iou_3d)`` of each ``(boxes_a, boxes_b)`` block, sharing one clipping pass."""
-    blocks = [(as_boxes(a), as_boxes(b)) for a, b in blocks]
-    areas = bev_intersection_blocks(blocks)
-    return [_bev_and_3d(a, b, area) for (a, b), area in zip(blocks, areas, strict=True)]
+    checked = [(as_boxes(a), as_boxes(b)) for a, b in blocks]
+    areas = bev_intersection_blocks(checked)
+    return [_bev_and_3d(a, b, area) for (a, b), area in zip(checked, areas, strict=True)]
 
 
 def iou_bev(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:

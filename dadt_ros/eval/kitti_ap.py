@@ -42,6 +42,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -125,6 +126,7 @@ def _prepare_frame(
                     f"{len(names)} boxes"
                 )
             det_in_dontcare = _dontcare_share(boxes_2d, bbox2d[~keep])
+    assert frame.difficulty is not None  # LabelledFrame fills it in
     return _Frame(
         gt_names=names[keep],
         gt_difficulty=frame.difficulty[keep],
@@ -200,7 +202,7 @@ def evaluate_kitti(
     metrics: Sequence[str] = ("3d", "bev"),
     iou_thresholds: Mapping[str, float] | None = None,
     dontcare_2d: bool = False,
-) -> dict:
+) -> dict[str, Any]:
     """KITTI AP R40 per class, metric and difficulty, as a JSON-ready dict.
 
     Returns ``{"metric": "kitti", "frames": N, "classes": {cls: {"3d_r40": {"easy": ..,
@@ -223,7 +225,7 @@ def evaluate_kitti(
         for f, d, (bev, iou3d) in zip(gt_frames, aligned, ious, strict=True)
     ]
 
-    results: dict[str, dict] = {}
+    results: dict[str, dict[str, Any]] = {}
     for cls in classes:
         batch = _class_batch(frames, cls, metrics)
         results[cls] = {

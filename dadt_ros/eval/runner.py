@@ -8,8 +8,6 @@ import time
 from collections.abc import Iterable, Iterator, Sequence
 from typing import Any, Protocol
 
-import numpy as np
-
 from dadt_ros.boxes import CLASS_NAMES
 from dadt_ros.data.frame import Detections, LabelledFrame
 from dadt_ros.data.kitti import DEFAULT_IMAGE_SIZE, KittiCalib
@@ -20,10 +18,12 @@ from dadt_ros.eval.predictions import check_metric, evaluate_predictions, gt_ora
 
 
 class PointDetector(Protocol):
-    """What is needed of a model: :meth:`dadt_ros.models.Detector.predict`."""
+    """What is needed of a model: :meth:`dadt_ros.models.Detector.predict`. The clouds are
+    numpy arrays; ``list[Any]`` because a model may take torch tensors too, and a list's item
+    type must match exactly."""
 
     def predict(
-        self, points_list: list[np.ndarray], score_threshold: float | None = None
+        self, points_list: list[Any], score_threshold: float | None = None
     ) -> list[Detections]: ...
 
 
@@ -145,7 +145,8 @@ def evaluate_model(
     """Predict on ``frames`` and score: :func:`score_predictions`'s dict plus inference
     ``"seconds"`` and ``"frames_per_s"``. ``classes`` default to the model's ``class_names``."""
     check_metric(metric)
-    classes = tuple(classes or getattr(model, "class_names", CLASS_NAMES))
+    if not classes:
+        classes = tuple(getattr(model, "class_names", CLASS_NAMES))
     gt_frames, detections, seconds = predict_labels_only(
         model,
         frames,

@@ -33,6 +33,7 @@ Our frames to Waymo's objects, documented choices:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -94,6 +95,7 @@ def mean_average_precision(
 
 
 def _gt_is_level1(frame: LabelledFrame, keep: np.ndarray) -> np.ndarray:
+    assert frame.difficulty is not None  # LabelledFrame fills it in
     diff = frame.difficulty[keep]
     level1 = (diff == 0) | (diff == 1)
     if frame.num_points is not None:
@@ -170,7 +172,7 @@ def evaluate_waymo(
     classes: Sequence[str] = ("Car", "Pedestrian", "Cyclist"),
     iou_thresholds: Mapping[str, float] | None = None,
     score_cutoffs: Sequence[float] | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """Waymo LEVEL_1 3D AP and APH per class, as a JSON-ready dict.
 
     Returns ``{"metric": "waymo", "frames": N, "classes": {cls: {"ap_l1": .., "aph_l1": ..}}}``
