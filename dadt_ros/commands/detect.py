@@ -6,6 +6,8 @@ import argparse
 import time
 from pathlib import Path
 
+from dadt_ros.compute.options import add_compute_arguments
+
 
 def frame_range(text: str) -> slice:
     from dadt_ros.data.loading import parse_frame_range
@@ -70,6 +72,7 @@ def add_model_data_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--batch-size", type=batch_size, default=1, metavar="N", help="clouds per forward pass"
     )
+    add_compute_arguments(parser)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -90,10 +93,10 @@ def handler(args: argparse.Namespace) -> int:
     from dadt_ros.data.loading import load_frames
     from dadt_ros.eval.kitti_results import detections_to_kitti
     from dadt_ros.eval.runner import iter_predictions
-    from dadt_ros.models.checkpoint import load_model
+    from dadt_ros.models.serving import load_for_serving
 
     frames = load_frames(args.data, split=args.split, frame_range=args.frames, require_calib=True)
-    model, meta = load_model(args.ckpt)
+    model, meta, _ = load_for_serving(args.ckpt)
     args.out.mkdir(parents=True, exist_ok=True)
     written = boxes = 0
     start = time.perf_counter()

@@ -15,7 +15,7 @@ from dadt_ros.data.loading import load_frames
 from dadt_ros.eval.kitti_results import detections_to_kitti
 from dadt_ros.eval.predictions import evaluate_predictions, gt_oracle_ceiling, oracle_detections
 from dadt_ros.eval.runner import predict_frames
-from dadt_ros.models import checkpoint, load_checkpoint, pretrained
+from dadt_ros.models import load_checkpoint, pretrained, serving
 from dadt_ros.sim.kitti_writer import write_kitti
 from dadt_ros.train.synthetic import save_tiny_checkpoint, synthetic_frames
 
@@ -110,7 +110,7 @@ def test_detect_files_parse_and_match_the_predictions(sim_root, tiny_checkpoint,
 def test_detect_and_eval_give_the_same_ap(sim_root, tmp_path, capsys, monkeypatch):
     frames = list(load_frames(sim_root))
     meta = SimpleNamespace(sensor="noisy-truth", weights_sha256="0" * 64)
-    monkeypatch.setattr(checkpoint, "load_model", lambda path=None: (NoisyGroundTruth(frames), meta))
+    monkeypatch.setattr(serving, "load_for_serving", lambda path=None, backend=None: (NoisyGroundTruth(frames), meta, None))
     monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
     out = tmp_path / "pred"
     assert main(["detect", "--data", str(sim_root), "--out", str(out), "--fov-only"]) == 0
@@ -162,7 +162,8 @@ def test_missing_default_checkpoint_is_one_clear_error(sim_root, tmp_path, monke
     monkeypatch.setattr(pretrained, "SHIPPED_CHECKPOINT", "no_such_model.pt")
     assert main(["eval", "--data", str(sim_root)]) == 1
     assert main(["detect", "--data", str(sim_root), "--out", str(tmp_path / "p")]) == 1
-    err = capsys.readouterr().err.splitlines()
+    # stderr also carries the compute line (precision, threads) of each run
+    err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
     assert len(err) == 2 and all("is missing: build it with `dadt pretrain`" in e for e in err)
 
 
@@ -219,7 +220,7 @@ def test_low_beam_frames_keep_labels_and_a_subset_of_the_points(hdl64_root):
 def test_eval_on_the_teachers_low_beam_view(hdl64_root, tmp_path, capsys, monkeypatch):
     model = CountingModel()
     meta = SimpleNamespace(sensor="counting", weights_sha256="0" * 64)
-    monkeypatch.setattr(checkpoint, "load_model", lambda path=None: (model, meta))
+    monkeypatch.setattr(serving, "load_for_serving", lambda path=None, backend=None: (model, meta, None))
     monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
     data = ["eval", "--data", str(hdl64_root)]
     assert main([*data, "--json"]) == 0
@@ -265,7 +266,7 @@ def test_height_shifted_model_moves_clouds_up_and_boxes_back():
 def test_eval_z_shift_given_or_estimated(hdl64_root, tmp_path, capsys, monkeypatch):
     model = RecordingModel()
     meta = SimpleNamespace(sensor="pandar40", weights_sha256="0" * 64)
-    monkeypatch.setattr(checkpoint, "load_model", lambda path=None: (model, meta))
+    monkeypatch.setattr(serving, "load_for_serving", lambda path=None, backend=None: (model, meta, None))
     monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
     data = ["eval", "--data", str(hdl64_root), "--json"]
     assert main(data) == 0
@@ -305,7 +306,7 @@ def _write_openpcdet_style(pred_dir, frames, detections):
 def test_eval_pred_scores_foreign_result_files_like_our_model(sim_root, tmp_path, capsys, monkeypatch):
     frames = list(load_frames(sim_root))
     meta = SimpleNamespace(sensor="noisy-truth", weights_sha256="0" * 64)
-    monkeypatch.setattr(checkpoint, "load_model", lambda path=None: (NoisyGroundTruth(frames), meta))
+    monkeypatch.setattr(serving, "load_for_serving", lambda path=None, backend=None: (NoisyGroundTruth(frames), meta, None))
     monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
     assert main(["eval", "--data", str(sim_root), "--json"]) == 0
     ours = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

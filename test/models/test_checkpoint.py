@@ -11,8 +11,8 @@ from dadt_ros.models import (
     pretrained,
     save_checkpoint,
 )
-from dadt_ros.models.checkpoint import load_model, read_checkpoint
-from dadt_ros.train.synthetic import save_tiny_checkpoint, synthetic_frames, tiny_model_config
+from dadt_ros.models.checkpoint import read_checkpoint
+from dadt_ros.train.synthetic import synthetic_frames, tiny_model_config
 
 
 @pytest.fixture(autouse=True)
@@ -146,12 +146,3 @@ def test_missing_shipped_checkpoint_says_how_to_make_it(monkeypatch):
         FileNotFoundError, match="shipped model .*no_such_model.pt is missing.*dadt pretrain"
     ):
         pretrained.default_checkpoint_path()
-    with pytest.raises(FileNotFoundError, match="no_such_model.pt is missing"):
-        load_model()
-
-
-def test_load_model_reads_the_named_checkpoint(tmp_path):
-    path = save_tiny_checkpoint(tmp_path / "tiny.pt")
-    model, meta = load_model(path)
-    assert meta.weights_sha256 == read_checkpoint(path)["weights_sha256"]
-    assert not model.training
