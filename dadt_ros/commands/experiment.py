@@ -6,10 +6,10 @@ import argparse
 import shlex
 from pathlib import Path
 
-#: The runner's names, kept here so ``--help`` does not import torch (a test keeps them equal).
-EXPERIMENT_NAMES = (
-    "table1", "real", "ablation", "lambdas", "height", "continual", "semi", "figures", "all"
-)  # fmt: skip
+from dadt_ros.dadt.experiments.registry import experiments
+
+#: The registered experiments in order, and "all" (importing the registry needs no torch).
+EXPERIMENT_NAMES = (*experiments(), "all")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
