@@ -46,13 +46,15 @@ import sys
 from pathlib import Path
 
 from dadt_ros.data.kitti import KittiDataset
-from dadt_ros.evaluate_model import load_model, parse_frame_range, predict_frames
+from dadt_ros.data.loading import parse_frame_range
+from dadt_ros.eval.runner import predict_frames
+from dadt_ros.models.serving import load_for_serving
 from dadt_ros.render import render_bev
 
 data, out, frames, fov = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3], bool(sys.argv[4])
 ds = KittiDataset(data, fov_only=fov)
 frame = ds[list(range(len(ds)))[parse_frame_range(frames)][-1]]
-model, _ = load_model()
+model, _, _ = load_for_serving()
 det = predict_frames(model, [frame], score_threshold=0.3, fov_only=fov, progress=False)[0]
 path = out / f"detections_{frame.frame_id}.png"
 render_bev(frame.points, path=path, gt_boxes=frame.boxes, gt_names=frame.names, det=det,

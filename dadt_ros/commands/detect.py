@@ -10,7 +10,7 @@ from dadt_ros.compute.options import add_compute_arguments
 
 
 def frame_range(text: str) -> slice:
-    from dadt_ros.evaluate_model import parse_frame_range
+    from dadt_ros.data.loading import parse_frame_range
 
     try:
         return parse_frame_range(text)
@@ -90,15 +90,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def handler(args: argparse.Namespace) -> int:
     from dadt_ros.data.kitti import write_label
-    from dadt_ros.evaluate_model import (
-        detections_to_kitti,
-        iter_predictions,
-        load_frames,
-        load_model,
-    )
+    from dadt_ros.data.loading import load_frames
+    from dadt_ros.eval.kitti_results import detections_to_kitti
+    from dadt_ros.eval.runner import iter_predictions
+    from dadt_ros.models.serving import load_for_serving
 
     frames = load_frames(args.data, split=args.split, frame_range=args.frames, require_calib=True)
-    model, meta = load_model(args.ckpt)
+    model, meta, _ = load_for_serving(args.ckpt)
     args.out.mkdir(parents=True, exist_ok=True)
     written = boxes = 0
     start = time.perf_counter()
