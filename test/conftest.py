@@ -63,3 +63,22 @@ def ros_domain(monkeypatch: pytest.MonkeyPatch) -> int:
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return domain
+
+
+@pytest.fixture(autouse=True)
+def _restore_compute_settings():
+    """Commands run in-process set torch's threads and the precision override for the whole
+    process (as a command should); put them back so tests do not depend on their order."""
+    import torch
+
+    from dadt_ros.compute import options, precision
+
+    threads, override, current = (
+        torch.get_num_threads(),
+        precision.precision_override(),
+        options.current_options(),
+    )
+    yield
+    torch.set_num_threads(threads)
+    precision.set_precision_override(override)
+    options._current = current

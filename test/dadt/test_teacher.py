@@ -31,7 +31,12 @@ def test_onnxruntime_teacher_matches_the_pytorch_one(model, batch):
     plain = frozen_teacher(model, backend="torch")
     assert fast.engine is not None and plain.engine is None
     with torch.no_grad():
-        torch.testing.assert_close(fast(batch), plain(batch), atol=1e-4, rtol=1e-4)
+        # One canvas for both: spconv's CPU kernels are not bitwise repeatable with >1 thread.
+        canvas = plain.backbone.encoder_3d(batch)
+        ours = fast.engine(canvas)["features"]
+        theirs = plain.backbone.bev_encoder(canvas)
+        assert fast(batch).shape == theirs.shape
+    torch.testing.assert_close(ours, theirs, atol=1e-5, rtol=1e-4)
     assert copy.deepcopy(fast).engine is None  # copies fall back to PyTorch
 
 
