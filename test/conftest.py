@@ -81,4 +81,4 @@ def _restore_compute_settings():
     yield
     torch.set_num_threads(threads)
     precision.set_precision_override(override)
-    options._current = current
+    options.set_current_options(current)

@@ -74,6 +74,12 @@ def current_options() -> ComputeOptions:
     return _current
 
 
+def set_current_options(options: ComputeOptions) -> None:
+    """Record ``options`` as this process's without applying them (tests restore with it)."""
+    global _current
+    _current = options
+
+
 def apply_compute_options(options: ComputeOptions, default_threads: int) -> str:
     """Make this process use ``options`` (threads default to ``default_threads``); returns the
     one line that says what was chosen and why, for the log."""
