@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dadt_ros.beams.peaks import find_peaks
+
 from dadt_ros.beams.spherical import BeamError
 
 METHODS = ("histogram", "kmeans")
@@ -53,9 +55,7 @@ class BlockClusters:
 
     def _natural_centres(self) -> np.ndarray:
         smooth = np.convolve(np.pad(self.counts, 2), _SMOOTHING, mode="valid")
-        from scipy.signal import find_peaks  # scipy.signal takes seconds to import
-
-        peaks = list(find_peaks(np.r_[0.0, smooth, 0.0], distance=_MIN_SEPARATION_BINS)[0] - 1)
+        peaks = list(find_peaks(np.r_[0.0, smooth, 0.0], distance=_MIN_SEPARATION_BINS) - 1)
         if not peaks:
             return np.array([float(self.values.mean())])
         # Merge neighbours whose valley is more than half the lower peak: one noisy beam.
