@@ -2,6 +2,11 @@
 
     .venv/bin/python benchmarks/inference.py [--config second_small pillars_small ...]
         [--frame FILE.bin] [--threads 2] [--repeats 20] [--fp32] [--nchw] [--checkpoint CKPT]
+    .venv/bin/python benchmarks/inference.py --engines [--checkpoint CKPT]   # shipped model
+
+``--engines`` times the same frame through every way of running the dense layers: PyTorch bf16
+and fp32 (channels-last and NCHW), ONNX Runtime fp32, and what ``auto`` picks on this machine.
+Run it natively and with ``ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2`` (an AVX2-only CPU).
 
 Prints p50/p95/min end-to-end (``Detector.predict``) and the p50/min of each stage: voxelise,
 3D encoder (after voxelisation), BEV encoder, head, decode. On a CPU shared with other work,
@@ -24,9 +29,13 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from dadt_ros.compute.cpu import probe_cpu  # noqa: E402
+from dadt_ros.compute.precision import set_precision_override  # noqa: E402
 from dadt_ros.data.pointfiles import read_kitti_bin  # noqa: E402
 from dadt_ros.models import build_detector, load_checkpoint, load_config, points_to_batch  # noqa: E402
 from dadt_ros.models.detector import bf16_autocast  # noqa: E402
+from dadt_ros.models.pretrained import default_checkpoint_path  # noqa: E402
+from dadt_ros.models.serving import prepare_for_inference  # noqa: E402
 from dadt_ros.models.voxelize import voxelize  # noqa: E402
 from dadt_ros.paths import shared_data_dir  # noqa: E402
 
@@ -35,6 +44,17 @@ DEFAULT_FRAME = shared_data_dir() / "kitti_object_sample" / "training" / "velody
 
 def percentile(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q))
+
+
+def dense(model, canvas):
+    """The dense layers as :meth:`Detector.predict` runs them (an attached engine, or PyTorch)."""
+    if model.dense_engine is not None:
+        return model.dense_engine(canvas)
+    with bf16_autocast(canvas.device, model.bf16):
+        features = model.backbone.bev_encoder(
+            canvas.contiguous(memory_format=torch.channels_last) if model.channels_last else canvas
+        )
+    return model.head(features)
 
 
 def stage_times(model, points: np.ndarray) -> dict[str, float]:
@@ -49,12 +69,8 @@ def stage_times(model, points: np.ndarray) -> dict[str, float]:
         bev = encoder.encode(voxels)
         timings["encoder_3d"] = time.perf_counter() - t
         t = time.perf_counter()
-        with bf16_autocast(bev.device, model.bf16):
-            features = model.backbone.bev_encoder(bev)
-        timings["bev_encoder"] = time.perf_counter() - t
-        t = time.perf_counter()
-        out = model.head(features)
-        timings["head"] = time.perf_counter() - t
+        out = dense(model, bev)
+        timings["dense"] = time.perf_counter() - t
         t = time.perf_counter()
         detections = model.decode(out)
         timings["decode"] = time.perf_counter() - t
@@ -76,19 +92,52 @@ def run(name: str, model, points: np.ndarray, repeats: int, warmup: int) -> None
     grid = model.bev_grid
     print(
         f"{name}: BEV {grid.height}x{grid.width} @ {grid.cell_size[0]:.2f} m, "
-        f"bf16={model.bf16} channels_last={model.channels_last}, "
+        f"bf16={model.bf16} channels_last={model.channels_last} "
+        f"engine={'onnxruntime' if model.dense_engine is not None else 'torch'}, "
         f"{int(stages[0]['voxels'])} voxels, {int(stages[0]['detections'])} boxes"
     )
     print(
         f"  end-to-end  p50 {1e3 * percentile(totals, 50):7.1f} ms   "
         f"p95 {1e3 * percentile(totals, 95):7.1f} ms   min {1e3 * min(totals):7.1f} ms"
     )
-    for key in ("voxelise", "encoder_3d", "bev_encoder", "head", "decode"):
+    for key in ("voxelise", "encoder_3d", "dense", "decode"):
         values = [s[key] for s in stages]
         print(
             f"  {key:<11} p50 {1e3 * statistics.median(values):7.1f} ms   "
             f"min {1e3 * min(values):7.1f} ms"
         )
+
+
+def compare_engines(checkpoint, points: np.ndarray, args: argparse.Namespace) -> int:
+    """The same weights and frame through every engine; boxes compared with fp32 PyTorch."""
+    rows = [
+        ("torch fp32 channels-last", "fp32", "torch", True),
+        ("torch fp32 NCHW", "fp32", "torch", False),
+        ("torch bf16 channels-last", "bf16", "torch", True),
+        ("onnxruntime fp32", "fp32", "onnxruntime", False),
+        ("auto (what serving picks)", "auto", "auto", None),
+    ]
+    reference = None
+    for label, precision, backend, channels_last in rows:
+        set_precision_override(precision)
+        model, _ = load_checkpoint(checkpoint)
+        if backend == "torch":
+            model.set_channels_last(channels_last)
+            model.serving_plan = None
+        else:
+            plan = prepare_for_inference(model, backend, threads=args.threads)
+            if backend == "auto":
+                label = f"{label}: {plan.summary()}"
+        detections = model.predict([points])[0]
+        if reference is None:
+            reference = detections
+        same = len(detections) == len(reference) and np.allclose(
+            np.sort(detections.scores), np.sort(reference.scores), atol=1e-3
+        )
+        run(label, model, points, args.repeats, args.warmup)
+        print(f"  boxes {len(detections)} (fp32 reference {len(reference)}), scores match: {same}")
+    set_precision_override("auto")
+    return 0
 
 
 def main() -> int:
@@ -101,6 +150,9 @@ def main() -> int:
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--fp32", action="store_true", help="turn bf16 autocast off")
     parser.add_argument("--nchw", action="store_true", help="turn channels-last off")
+    parser.add_argument(
+        "--engines", action="store_true", help="time every dense-layer engine on one model"
+    )
     args = parser.parse_args()
     if not args.frame.exists():
         print(
@@ -110,6 +162,13 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     points = read_kitti_bin(args.frame)
     print(f"frame {args.frame.name}: {len(points)} points, torch threads {torch.get_num_threads()}")
+    features = probe_cpu()
+    print(
+        f"cpu: {features.model_name}; torch capability {features.capability}, native bf16 "
+        f"{features.native_bf16}, ONEDNN_MAX_CPU_ISA {features.onednn_max_isa or '-'}"
+    )
+    if args.engines:
+        return compare_engines(args.checkpoint or default_checkpoint_path(), points, args)
     if args.checkpoint:
         model, _ = load_checkpoint(args.checkpoint)
         run(Path(args.checkpoint).name, model, points, args.repeats, args.warmup)
