@@ -119,7 +119,7 @@ def replay(bag: Path, qos: str, *extra: str) -> tuple[int, float]:
     command = [
         sys.executable,
         "-m",
-        "dadt_ros.nodes.replay",
+        "dadt_ros.commands.replay",
         str(bag),
         "--topics",
         "/points",

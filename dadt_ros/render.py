@@ -109,3 +109,48 @@ def render_bev(
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi, facecolor=fig.get_facecolor())
     return path
+
+
+def render_bag(
+    bag: Path,
+    out: Path,
+    *,
+    every: int = 1,
+    range_m: float = 50.0,
+    colour_by: str = "height",
+    points_topic: str = "/points",
+    labels_topic: str = "/labels",
+    detections_topic: str = "/dadt/detections",
+    max_frames: int | None = None,
+) -> tuple[int, int]:
+    """Every ``every``-th frame of ``bag`` (at most ``max_frames``) as ``out/frame_NNNNNN.png``
+    with its labels and the detections of the same stamp; (PNGs written, how many had
+    detections)."""
+    from dadt_ros.data.bags import read_bag, read_detections
+
+    detections = read_detections(bag, detections_topic)
+    frames = read_bag(bag, points_topic=points_topic, labels_topic=labels_topic)
+    written = with_detections = 0
+    for index, frame in enumerate(frames):
+        if index % every:
+            continue
+        if max_frames is not None and written >= max_frames:
+            break
+        det = detections.get(frame.stamp_ns)
+        with_detections += det is not None
+        title = (
+            f"{bag.name}  frame {index}  t={frame.stamp_ns / 1e9:.3f} s  "
+            f"{len(frame.boxes)} labels" + (f", {len(det)} detections" if det is not None else "")
+        )
+        render_bev(
+            frame.points,
+            path=out / f"frame_{index:06d}.png",
+            gt_boxes=frame.boxes,
+            gt_names=frame.names,
+            det=det,
+            title=title,
+            range_m=range_m,
+            colour_by=colour_by,
+        )
+        written += 1
+    return written, with_detections

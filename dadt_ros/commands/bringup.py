@@ -86,6 +86,18 @@ def handler(args: argparse.Namespace) -> int:
             raise FileNotFoundError(f"--{name} {path} does not exist")
     if args.record is not None and args.record.exists():
         raise FileExistsError(f"--record {args.record} exists; choose a new file")
-    from dadt_ros.nodes.bringup import run_bringup
+    from dadt_ros.nodes.bringup import BringupOptions, run_bringup
 
-    return run_bringup(args)
+    options = BringupOptions(
+        bag=args.bag,
+        rate=args.rate,
+        adapt=args.adapt,
+        record=args.record,
+        render=args.render,
+        params=args.params,
+        checkpoint=args.checkpoint,
+        work_dir=args.work_dir,
+        adapt_timeout=args.adapt_timeout,
+        ready_timeout=args.ready_timeout,
+    )
+    return run_bringup(options)

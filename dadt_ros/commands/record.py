@@ -4,13 +4,14 @@ ROS 2 CLI is installed)."""
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from dadt_ros.commands._argtypes import non_negative_float
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The record options (shared by ``dadt record`` and ``python -m dadt_ros.nodes.recorder``)."""
+    """The record options (shared by ``dadt record`` and ``python -m dadt_ros.commands.record``)."""
     parser.add_argument(
         "--out", type=Path, required=True, help="bag to write: X.mcap, X.db3 or a directory"
     )
@@ -45,7 +46,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=handler)
 
 
-def handler(args: argparse.Namespace) -> int:
-    from dadt_ros.nodes.recorder import run_record
+def handler(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
+    from dadt_ros.nodes.recorder import RecordOptions, run_record
 
-    return run_record(args)
+    options = RecordOptions(
+        out=args.out,
+        topics=args.topics,
+        duration=args.duration,
+        qos=args.qos,
+        overwrite=args.overwrite,
+    )
+    return run_record(options, ros_args)
+
+
+def main(args: list[str] | None = None) -> int:
+    """``python -m dadt_ros.commands.record --out BAG --topics ... [--ros-args ...]``."""
+    from dadt_ros.commands._ros_entry import ros_entry_point
+
+    return ros_entry_point("record", add_arguments, handler, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

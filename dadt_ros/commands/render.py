@@ -44,33 +44,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
-    from dadt_ros.data.bags import read_bag, read_detections
-    from dadt_ros.render import render_bev
+    from dadt_ros.render import render_bag
 
-    detections = read_detections(args.bag, args.detections_topic)
-    frames = read_bag(args.bag, points_topic=args.points_topic, labels_topic=args.labels_topic)
-    written = with_detections = 0
-    for index, frame in enumerate(frames):
-        if index % args.every:
-            continue
-        if args.max_frames is not None and written >= args.max_frames:
-            break
-        det = detections.get(frame.stamp_ns)
-        with_detections += det is not None
-        title = (
-            f"{args.bag.name}  frame {index}  t={frame.stamp_ns / 1e9:.3f} s  "
-            f"{len(frame.boxes)} labels" + (f", {len(det)} detections" if det is not None else "")
-        )
-        render_bev(
-            frame.points,
-            path=args.out / f"frame_{index:06d}.png",
-            gt_boxes=frame.boxes,
-            gt_names=frame.names,
-            det=det,
-            title=title,
-            range_m=args.range_m,
-            colour_by=args.colour_by,
-        )
-        written += 1
+    written, with_detections = render_bag(
+        args.bag,
+        args.out,
+        every=args.every,
+        range_m=args.range_m,
+        colour_by=args.colour_by,
+        points_topic=args.points_topic,
+        labels_topic=args.labels_topic,
+        detections_topic=args.detections_topic,
+        max_frames=args.max_frames,
+    )
     print(f"wrote {written} PNGs ({with_detections} with detections) to {args.out}")
     return 0

@@ -4,6 +4,7 @@ replacement for ``ros2 bag play`` where no ROS 2 CLI is installed)."""
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from dadt_ros.commands._argtypes import non_negative_float, positive_int
@@ -18,7 +19,7 @@ def topic_count(text: str) -> tuple[str, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The replay options (shared by ``dadt replay`` and ``python -m dadt_ros.nodes.replay``)."""
+    """The replay options (shared by ``dadt replay`` and ``python -m dadt_ros.commands.replay``)."""
     parser.add_argument("bag", type=Path, help="X.mcap, X.db3 or a rosbag2 directory")
     parser.add_argument(
         "--rate",
@@ -87,7 +88,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=handler)
 
 
-def handler(args: argparse.Namespace) -> int:
-    from dadt_ros.nodes.replay import run_replay
+def handler(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
+    from dadt_ros.nodes.replay import ReplayOptions, run_replay
 
-    return run_replay(args)
+    options = ReplayOptions(
+        bag=args.bag,
+        rate=args.rate,
+        loop=args.loop,
+        topics=args.topics,
+        clock=args.clock,
+        qos=args.qos,
+        queue=args.queue,
+        wait_subscribers=args.wait_subscribers,
+        wait_topics=dict(args.wait_topic or []),
+        wait_timeout=args.wait_timeout,
+        max_frames=args.max_frames,
+    )
+    return run_replay(options, ros_args)
+
+
+def main(args: list[str] | None = None) -> int:
+    """``python -m dadt_ros.commands.replay BAG [options] [--ros-args ...]``."""
+    from dadt_ros.commands._ros_entry import ros_entry_point
+
+    return ros_entry_point("replay", add_arguments, handler, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -10,7 +10,6 @@ goes to ``<work dir>/logs/<name>.log``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import re
@@ -40,6 +39,22 @@ FRESH_TIMEOUT_S = 5.0  # the nodes report once a second
 
 class BringupError(ValueError):
     """A child that failed to start or a bag that cannot be used."""
+
+
+@dataclass
+class BringupOptions:
+    """What one ``dadt bringup`` runs (its options; paths checked by the command)."""
+
+    bag: Path | None = None  # None: the sample under bags/, else a simulated one
+    rate: float = 1.0
+    adapt: bool = True
+    record: Path | None = None
+    render: Path | None = None
+    params: Path | None = None
+    checkpoint: Path | None = None
+    work_dir: Path | None = None
+    adapt_timeout: float = 1800.0
+    ready_timeout: float = 120.0
 
 
 def network_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -311,7 +326,7 @@ def _swap_lines(inference: Child) -> list[str]:
 
 
 def _held_out_ap(
-    summary: BringupSummary, options: argparse.Namespace, base: Path, monitor: Monitor
+    summary: BringupSummary, options: BringupOptions, base: Path, monitor: Monitor
 ) -> None:
     """AP of the base model and of the last published one on the held-out frames."""
     from dadt_ros.dadt.tuner import validation_score
@@ -355,28 +370,16 @@ def _held_out_ap(
 
 
 def _render(bag: Path, out: Path) -> str:
-    from dadt_ros.commands.render import handler
+    from dadt_ros.render import render_bag
 
-    handler(
-        argparse.Namespace(
-            bag=bag,
-            out=out,
-            every=1,
-            range_m=50.0,
-            colour_by="height",
-            points_topic="/points",
-            labels_topic="/labels",
-            detections_topic="/dadt/detections",
-            max_frames=None,
-        )
-    )
-    return f"{len(list(out.glob('*.png')))} PNGs in {out}"
+    written, _ = render_bag(bag, out)
+    return f"{written} PNGs in {out}"
 
 
 class Bringup:
     """One ``dadt bringup``: :meth:`run` starts, replays, waits, stops and reports."""
 
-    def __init__(self, options: argparse.Namespace) -> None:
+    def __init__(self, options: BringupOptions) -> None:
         from dadt_ros.data.bags import bag_info
 
         self.options = options
@@ -454,7 +457,7 @@ class Bringup:
             keep = ["--overwrite"] if self.options.record is None else []
             self._spawn(
                 "recorder",
-                [sys.executable, "-m", "dadt_ros.nodes.recorder", "--out", str(self.record_to)]
+                [sys.executable, "-m", "dadt_ros.commands.record", "--out", str(self.record_to)]
                 + [*keep, "--topics", *topics],
                 r"recording",
             )
@@ -478,7 +481,7 @@ class Bringup:
         waits = [arg for t, n in readers.items() for arg in ("--wait-topic", f"{t}={n}")]
         replay = self._spawn(
             "replay",
-            [sys.executable, "-m", "dadt_ros.nodes.replay", str(self.bag)]
+            [sys.executable, "-m", "dadt_ros.commands.replay", str(self.bag)]
             + ["--rate", str(self.options.rate), "--topics", *readers, *waits]
             + ["--wait-timeout", str(self.options.ready_timeout)],
             r"^replaying ",
@@ -553,6 +556,6 @@ class Bringup:
         _held_out_ap(summary, self.options, base, self.monitor)
 
 
-def run_bringup(options: argparse.Namespace) -> int:
-    """``dadt bringup`` as ``options`` say (see :mod:`dadt_ros.commands.bringup`)."""
+def run_bringup(options: BringupOptions) -> int:
+    """``dadt bringup`` as ``options`` say."""
     return Bringup(options).run()

@@ -2,15 +2,13 @@
 
 A topic is subscribed once it shows up in ``get_topic_names_and_types`` (so the recorder may start
 before the publishers), with ``raw=True`` so messages are written as their CDR bytes without a
-decode. The bag's log time is the receive time. Runnable as ``dadt record`` or
-``python -m dadt_ros.nodes.recorder [--ros-args ...]``.
+decode. The bag's log time is the receive time. Run as ``dadt record`` or
+``python -m dadt_ros.commands.record [--ros-args ...]``; the options are a :class:`RecordOptions`.
 """
 
 from __future__ import annotations
 
-import argparse
 import functools
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -50,6 +48,17 @@ def recorder_qos(name: str) -> QoSProfile:
     if name == "reliable":
         return QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
     raise ValueError(f"unknown QoS {name!r}; choose auto, sensor_data or reliable")
+
+
+@dataclass
+class RecordOptions:
+    """What one recording does (the ``dadt record`` options)."""
+
+    out: Path
+    topics: list[str]
+    duration: float = 0.0  # seconds; 0: until SIGINT/SIGTERM
+    qos: str = "auto"
+    overwrite: bool = False
 
 
 @dataclass
@@ -137,22 +146,22 @@ def _drain(executor: SingleThreadedExecutor, summary: RecordSummary) -> None:
         idle = idle + 1 if sum(summary.counts.values()) == before else 0
 
 
-def run_record(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
-    """Record as the parsed ``dadt record`` options say until SIGINT/SIGTERM or ``--duration``;
+def run_record(options: RecordOptions, ros_args: list[str] | None = None) -> int:
+    """Record as ``options`` say until SIGINT/SIGTERM or ``options.duration``;
     the bag is closed (complete and readable) before this returns. Prints the summary."""
     stop = threading.Event()
     start = time.monotonic()
-    deadline = start + args.duration if args.duration > 0 else float("inf")
+    deadline = start + options.duration if options.duration > 0 else float("inf")
     # The node goes before the writer closes, so no callback can write to a closed bag.
     with (
         stop_on_signals(stop),
-        open_bag_writer(args.out, overwrite=args.overwrite) as writer,
+        open_bag_writer(options.out, overwrite=options.overwrite) as writer,
         ros_node("dadt_recorder", ros_args) as node,
     ):
-        recorder = TopicRecorder(node, writer, args.topics, args.qos)
+        recorder = TopicRecorder(node, writer, options.topics, options.qos)
         executor = SingleThreadedExecutor(context=node.context)
         executor.add_node(node)
-        print(f"recording {', '.join(args.topics)} to {args.out}", flush=True)
+        print(f"recording {', '.join(options.topics)} to {options.out}", flush=True)
         try:
             recorder.discover()
             while not stop.is_set() and time.monotonic() < deadline:
@@ -163,25 +172,5 @@ def run_record(args: argparse.Namespace, ros_args: list[str] | None = None) -> i
             for subscription in recorder.subscriptions:
                 node.destroy_subscription(subscription)
         recorder.summary.wall_s = time.monotonic() - start
-    print(recorder.summary.format(args.out, args.topics), flush=True)
+    print(recorder.summary.format(options.out, options.topics), flush=True)
     return 0
-
-
-def main(args: list[str] | None = None) -> int:
-    from rclpy.utilities import remove_ros_args
-
-    from dadt_ros.commands.record import add_arguments
-
-    argv = list(sys.argv if args is None else ["record", *args])
-    parser = argparse.ArgumentParser(prog="python -m dadt_ros.nodes.recorder")
-    add_arguments(parser)
-    options = parser.parse_args(remove_ros_args(argv)[1:])
-    try:
-        return run_record(options, ros_args=argv)
-    except (ValueError, OSError) as exc:
-        print(f"record: error: {exc}", file=sys.stderr)
-        return 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

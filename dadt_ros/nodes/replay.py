@@ -2,13 +2,12 @@
 
 Publishing the stored bytes (rclpy's ``Publisher.publish`` takes ``bytes`` as a serialised
 message) skips a decode/encode per message, so header stamps and frame ids go out exactly as
-recorded. Runnable as ``dadt replay`` or ``python -m dadt_ros.nodes.replay [--ros-args ...]``.
+recorded. Run as ``dadt replay`` or ``python -m dadt_ros.commands.replay [--ros-args ...]``;
+the options are a :class:`ReplayOptions` (the command layer parses them).
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -34,6 +33,23 @@ class ReplayError(ValueError):
 
 
 @dataclass
+class ReplayOptions:
+    """What one replay does (the ``dadt replay`` options)."""
+
+    bag: Path
+    rate: float = 1.0
+    loop: bool = False
+    topics: list[str] | None = None
+    clock: bool = False
+    qos: str = "reliable"
+    queue: int = 10
+    wait_subscribers: int = 0
+    wait_topics: dict[str, int] = field(default_factory=dict)  # topic -> subscribers to wait for
+    wait_timeout: float = 0.0
+    max_frames: int | None = None
+
+
+@dataclass
 class ReplaySummary:
     """What one replay published."""
 
@@ -56,7 +72,7 @@ class ReplaySummary:
 
 
 class BagReplayer:
-    """Publishes the messages of ``bag`` on ``node`` (see :mod:`dadt_ros.commands.replay`)."""
+    """Publishes the messages of ``bag`` on ``node`` (the options of :class:`ReplayOptions`)."""
 
     def __init__(
         self,
@@ -195,62 +211,40 @@ class BagReplayer:
                 publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
 
 
-def run_replay(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
-    """Replay as the parsed ``dadt replay`` options say and print the summary; 0 when the
-    replay ended or SIGINT/SIGTERM stopped it. Raises ReplayError when waiting for subscribers
-    timed out."""
+def run_replay(options: ReplayOptions, ros_args: list[str] | None = None) -> int:
+    """Replay as ``options`` say and print the summary; 0 when the replay ended or
+    SIGINT/SIGTERM stopped it. Raises ReplayError when waiting for subscribers timed out."""
     stop = threading.Event()
     with stop_on_signals(stop), ros_node("dadt_replay", ros_args) as node:
         replayer = BagReplayer(
             node,
-            args.bag,
-            rate=args.rate,
-            loop=args.loop,
-            topics=args.topics,
-            clock=args.clock,
-            qos=args.qos,
-            queue=args.queue,
-            max_frames=args.max_frames,
+            options.bag,
+            rate=options.rate,
+            loop=options.loop,
+            topics=options.topics,
+            clock=options.clock,
+            qos=options.qos,
+            queue=options.queue,
+            max_frames=options.max_frames,
             stop=stop,
         )
         topics = ", ".join(sorted(replayer.publishers))
-        per_topic = dict(args.wait_topic or [])
-        if args.wait_subscribers > 0 or per_topic:
-            every = [f"{args.wait_subscribers} subscriber(s) on {topics}"]
+        per_topic = dict(options.wait_topics)
+        every_count = options.wait_subscribers
+        if every_count > 0 or per_topic:
+            every = [f"{every_count} subscriber(s) on {topics}"]
             wanted = "; ".join(
-                every * (args.wait_subscribers > 0)
+                every * (every_count > 0)
                 + [f"{n} subscriber(s) on {t}" for t, n in per_topic.items()]
             )
             print(f"waiting for {wanted}", flush=True)
-            found = replayer.wait_for_subscribers(
-                args.wait_subscribers, args.wait_timeout, per_topic
-            )
+            found = replayer.wait_for_subscribers(every_count, options.wait_timeout, per_topic)
             if not found and not stop.is_set():
                 raise ReplayError(
                     f"not every topic had its subscribers ({wanted}) after "
-                    f"{args.wait_timeout:g} s (--wait-timeout)"
+                    f"{options.wait_timeout:g} s (--wait-timeout)"
                 )
-        print(f"replaying {args.bag} at rate {args.rate:g} on {topics}", flush=True)
+        print(f"replaying {options.bag} at rate {options.rate:g} on {topics}", flush=True)
         summary = replayer.run()
     print(summary.format(), flush=True)
     return 0
-
-
-def main(args: list[str] | None = None) -> int:
-    from rclpy.utilities import remove_ros_args
-
-    from dadt_ros.commands.replay import add_arguments
-
-    argv = list(sys.argv if args is None else ["replay", *args])
-    parser = argparse.ArgumentParser(prog="python -m dadt_ros.nodes.replay")
-    add_arguments(parser)
-    options = parser.parse_args(remove_ros_args(argv)[1:])
-    try:
-        return run_replay(options, ros_args=argv)
-    except (ValueError, OSError) as exc:
-        print(f"replay: error: {exc}", file=sys.stderr)
-        return 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

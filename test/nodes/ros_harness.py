@@ -59,6 +59,12 @@ def node_command(module: str, *args: str) -> list[str]:
     return [sys.executable, "-m", f"dadt_ros.nodes.{module}", *args]
 
 
+def tool_command(command: str, *args: str) -> list[str]:
+    """The argv of ``python -m dadt_ros.commands.COMMAND ARGS``: a ROS tool (replay, record)
+    without the whole CLI, taking ``--ros-args`` like a node."""
+    return [sys.executable, "-m", f"dadt_ros.commands.{command}", *args]
+
+
 def same_payload(received: bytes, sent: bytes) -> bool:
     """``sent`` byte for byte. Fast DDS may pad a serialised payload with zeros to a multiple
     of 4 bytes (it did over UDP, not over shared memory); CDR readers ignore them."""

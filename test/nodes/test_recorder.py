@@ -17,7 +17,7 @@ import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.duration import Duration  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
-from ros_harness import node_command, ros_env, ros_process, same_payload, scaled  # noqa: E402
+from ros_harness import ros_env, ros_process, same_payload, scaled, tool_command  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 from vision_msgs.msg import Detection3DArray  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
@@ -82,12 +82,12 @@ def wait_for_subscribers(publishers, timeout: float = 20.0) -> None:
 def test_record_a_replay_then_sigterm(ros_domain, small_bag, tmp_path):
     out = tmp_path / "recorded.mcap"
     with ros_process(
-        node_command("recorder", "--out", str(out), "--topics", "/points", "/labels", "/nothing"),
+        tool_command("record", "--out", str(out), "--topics", "/points", "/labels", "/nothing"),
         ready="recording",
         stop_signal=signal.SIGTERM,
     ) as recorder:
         with ros_process(
-            node_command("replay", str(small_bag), "--rate", "0", "--wait-subscribers", "1"),
+            tool_command("replay", str(small_bag), "--rate", "0", "--wait-subscribers", "1"),
             ready="replaying",
         ) as replay:
             assert replay.wait(30) == 0
@@ -109,7 +109,7 @@ def test_detections_and_markers_from_the_graph_then_sigint(ros_domain, tmp_path)
     stamps = [START_NS + i * 100_000_000 for i in range(3)]
     topics = {"/dadt/detections": Detection3DArray, "/dadt/markers": MarkerArray}
     with ros_process(
-        node_command("recorder", "--out", str(out), "--topics", *topics),
+        tool_command("record", "--out", str(out), "--topics", *topics),
         ready="recording",
         stop_signal=signal.SIGINT,
     ) as recorder:
@@ -133,7 +133,7 @@ def test_detections_and_markers_from_the_graph_then_sigint(ros_domain, tmp_path)
 def test_duration_ends_recording_with_a_readable_bag(ros_domain, tmp_path):
     out = tmp_path / "empty.mcap"
     with ros_process(
-        node_command("recorder", "--out", str(out), "--topics", "/nothing", "--duration", "0.5"),
+        tool_command("record", "--out", str(out), "--topics", "/nothing", "--duration", "0.5"),
         ready="recording",
     ) as recorder:
         assert recorder.wait(20) == 0

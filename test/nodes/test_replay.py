@@ -13,7 +13,7 @@ pytest.importorskip("rclpy")
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
-from ros_harness import collecting, node_command, ros_process, same_payload  # noqa: E402
+from ros_harness import collecting, ros_process, same_payload, tool_command  # noqa: E402
 from rosbags.rosbag2 import Writer  # noqa: E402
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -62,7 +62,7 @@ def all_same_payloads(received: list, sent: list[bytes]) -> bool:
 def test_reliable_replay_is_bit_identical_with_stamps(ros_domain, small_bag):
     with collecting(TOPICS, raw=True) as collector:
         with ros_process(
-            node_command("replay", str(small_bag), "--rate", "4", "--wait-subscribers", "1"),
+            tool_command("replay", str(small_bag), "--rate", "4", "--wait-subscribers", "1"),
             ready="replaying",
         ) as replay:
             assert replay.wait(30) == 0
@@ -86,7 +86,7 @@ def test_sensor_data_large_clouds_arrive_through_shared_memory(ros_domain, tmp_p
     keep_all = QoSProfile(depth=20, reliability=ReliabilityPolicy.BEST_EFFORT)
     with collecting({"/points": PointCloud2}, raw=True, qos=keep_all) as collector:
         with ros_process(
-            node_command(
+            tool_command(
                 "replay",
                 str(bag),
                 "--qos",
@@ -114,7 +114,7 @@ def test_clock_follows_bag_time_and_max_frames_counts_across_loops(ros_domain, s
     topics = {**TOPICS, "/clock": Clock}
     with collecting(topics, raw=False) as collector:
         with ros_process(
-            node_command(
+            tool_command(
                 "replay",
                 str(small_bag),
                 "--rate",
@@ -148,7 +148,7 @@ def test_clock_follows_bag_time_and_max_frames_counts_across_loops(ros_domain, s
 def test_signal_stops_a_looping_replay_with_exit_code_0(ros_domain, small_bag, sig):
     with collecting({"/points": PointCloud2}, raw=True) as collector:
         with ros_process(
-            node_command(
+            tool_command(
                 "replay", str(small_bag), "--loop", "--topics", "/points", "--wait-subscribers", "1"
             ),
             ready="replaying",
