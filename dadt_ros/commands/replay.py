@@ -18,6 +18,14 @@ def topic_count(text: str) -> tuple[str, int]:
     return topic, positive_int(count)
 
 
+def remap_rule(text: str) -> tuple[str, str]:
+    """``FROM:=TO`` (the ROS remapping syntax), both sides non-empty."""
+    source, sep, target = text.partition(":=")
+    if not sep or not source or not target:
+        raise argparse.ArgumentTypeError(f"expected FROM:=TO, got {text!r}")
+    return source, target
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The replay options (shared by ``dadt replay`` and ``python -m dadt_ros.commands.replay``)."""
     parser.add_argument("bag", type=Path, help="X.mcap, X.db3 or a rosbag2 directory")
@@ -38,12 +46,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--qos",
-        choices=("sensor_data", "reliable"),
-        default="reliable",
-        help="sensor_data: best effort, depth 5; reliable: depth --queue (default: reliable)",
+        choices=("bag", "sensor_data", "reliable"),
+        default="bag",
+        help="bag: each topic as its recorded publishers offered it (rosbag2's "
+        "offered_qos_profiles, transient-local latching included; reliable where the bag has "
+        "none); sensor_data: best effort, depth 5; reliable: depth --queue (default: bag)",
     )
     parser.add_argument(
-        "--queue", type=positive_int, default=10, help="history depth of reliable publishers"
+        "--queue",
+        type=positive_int,
+        default=10,
+        help="history depth of reliable publishers (the least for bag QoS; default: 10)",
+    )
+    parser.add_argument(
+        "--remap",
+        type=remap_rule,
+        action="append",
+        metavar="FROM:=TO",
+        help="publish bag topic FROM on TO (repeatable)",
+    )
+    parser.add_argument(
+        "--start-offset",
+        type=non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="start S seconds after the bag's first message (every loop too; default: 0)",
     )
     parser.add_argument(
         "--wait-subscribers",
@@ -57,8 +84,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=topic_count,
         action="append",
         metavar="TOPIC=N",
-        help="before publishing, wait until TOPIC has N subscribers (repeatable; overrides "
-        "--wait-subscribers for that topic)",
+        help="before publishing, wait until TOPIC (its name after --remap) has N subscribers "
+        "(repeatable; overrides --wait-subscribers for that topic)",
     )
     parser.add_argument(
         "--wait-timeout",
@@ -103,6 +130,8 @@ def handler(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
         wait_topics=dict(args.wait_topic or []),
         wait_timeout=args.wait_timeout,
         max_frames=args.max_frames,
+        remap=dict(args.remap or []),
+        start_offset=args.start_offset,
     )
     return run_replay(options, ros_args)
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import apsw
 import numpy as np
+from rosbags.interfaces import Qos
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.serde import SerdeError
 
@@ -402,17 +403,28 @@ def bag_topic_types(path: str | Path) -> dict[str, str]:
         return {name: info.msgtype for name, info in sorted(reader.topics.items())}
 
 
+def bag_topic_qos(path: str | Path) -> dict[str, list[Qos]]:
+    """Topic name -> the QoS profiles its recorded publishers offered (rosbag2's
+    ``offered_qos_profiles``, empty where the bag stores none)."""
+    with _open_reader(path) as reader:
+        offers: dict[str, list[Qos]] = {name: [] for name in reader.topics}
+        for conn in reader.connections:
+            offers[conn.topic] += list(getattr(conn.ext, "offered_qos_profiles", None) or [])
+        return offers
+
+
 def read_raw_messages(
-    path: str | Path, topics: Iterable[str] | None = None
+    path: str | Path, topics: Iterable[str] | None = None, *, start_ns: int | None = None
 ) -> Iterator[RawMessage]:
-    """Messages of ``topics`` (all when None) in log-time order, undecoded."""
+    """Messages of ``topics`` (all when None) in log-time order, undecoded; from log time
+    ``start_ns`` on when given."""
     path = Path(path)
     with _open_reader(path) as reader:
         wanted = None if topics is None else set(topics)
         conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
         if not conns:
             return
-        messages = reader.messages(connections=conns)
+        messages = reader.messages(connections=conns, start=start_ns)
         while True:
             try:
                 item = next(messages, None)

@@ -482,7 +482,9 @@ class Bringup:
         replay = self._spawn(
             "replay",
             [sys.executable, "-m", "dadt_ros.commands.replay", str(self.bag)]
-            + ["--rate", str(self.options.rate), "--topics", *readers, *waits]
+            # Reliable whatever the bag offers: the nodes subscribe reliably (self.common).
+            + ["--rate", str(self.options.rate), "--qos", "reliable", "--topics", *readers]
+            + waits
             + ["--wait-timeout", str(self.options.ready_timeout)],
             r"^replaying ",
         )

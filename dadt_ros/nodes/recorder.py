@@ -26,6 +26,7 @@ from rclpy.qos import (
 
 from dadt_ros.data.bags import open_bag_writer
 from dadt_ros.data.ros_types import typestore
+from dadt_ros.nodes.bag_qos import offer_of
 from dadt_ros.nodes.lifecycle import ros_node, stop_on_signals
 from dadt_ros.nodes.ros_cloud import MessageTypeError, msg_class
 
@@ -119,7 +120,12 @@ class TopicRecorder:
             self.summary.skipped[topic] = str(exc)
             log.warning(f"skipping {topic}: {exc}")
             return
-        connection = self.writer.add_connection(topic, type_name, typestore=typestore())
+        # What the publishers found now offer, stored as rosbag2 does so that a replay can
+        # publish like them (latching included); publishers that come later are not listed.
+        offers = [offer_of(i.qos_profile) for i in self.node.get_publishers_info_by_topic(topic)]
+        connection = self.writer.add_connection(
+            topic, type_name, typestore=typestore(), offered_qos_profiles=offers
+        )
         self.summary.types[topic] = type_name
         self.summary.counts[topic] = 0
         callback = functools.partial(self._write, connection, topic)

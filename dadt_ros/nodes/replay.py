@@ -18,14 +18,38 @@ from rclpy.node import Node
 from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from dadt_ros.data.bags import RawMessage, bag_topic_types, read_raw_messages
+from dadt_ros.data.bags import (
+    RawMessage,
+    bag_info,
+    bag_topic_qos,
+    bag_topic_types,
+    read_raw_messages,
+)
 from dadt_ros.data.ros_types import POINT_CLOUD2
+from dadt_ros.nodes.bag_qos import replay_profile
 from dadt_ros.nodes.lifecycle import ros_node, stop_on_signals
-from dadt_ros.nodes.qos import cloud_qos
+from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos
 from dadt_ros.nodes.ros_cloud import MessageTypeError, msg_class, ns_to_stamp
 
 CLOCK_PERIOD_S = 0.025  # /clock at 40 Hz while waiting, the rate ``ros2 bag play --clock`` uses
 ACK_TIMEOUT_S = 5.0  # how long reliable publishers may take to deliver the last messages
+REPLAY_QOS_NAMES = ("bag", *CLOUD_QOS_NAMES)
+
+
+def _published_names(types: dict[str, str], remap: dict[str, str], bag: Path) -> dict[str, str]:
+    """Bag topic -> the name it is published on: ``remap``'s, else its own. Remapping a topic
+    the replay does not publish, or two topics onto one name, is an error."""
+    unknown = sorted(set(remap) - set(types))
+    if unknown:
+        raise ReplayError(f"{bag}: cannot remap {', '.join(unknown)}: not replayed")
+    names = {topic: remap.get(topic, topic) for topic in types}
+    for topic, name in names.items():
+        if not name.strip("/") or any(c.isspace() for c in name):
+            raise ReplayError(f"cannot remap {topic} to {name!r}: not a topic name")
+    clashes = sorted({n for n in names.values() if list(names.values()).count(n) > 1})
+    if clashes:
+        raise ReplayError(f"several topics would be published on {', '.join(clashes)}")
+    return names
 
 
 class ReplayError(ValueError):
@@ -41,12 +65,14 @@ class ReplayOptions:
     loop: bool = False
     topics: list[str] | None = None
     clock: bool = False
-    qos: str = "reliable"
+    qos: str = "bag"  # the bag's offered QoS per topic (reliable where it has none) or a name
     queue: int = 10
     wait_subscribers: int = 0
     wait_topics: dict[str, int] = field(default_factory=dict)  # topic -> subscribers to wait for
     wait_timeout: float = 0.0
     max_frames: int | None = None
+    remap: dict[str, str] = field(default_factory=dict)  # bag topic -> published name
+    start_offset: float = 0.0  # seconds into the bag
 
 
 @dataclass
@@ -83,13 +109,19 @@ class BagReplayer:
         loop: bool = False,
         topics: list[str] | None = None,
         clock: bool = False,
-        qos: str = "reliable",
+        qos: str = "bag",
         queue: int = 10,
         max_frames: int | None = None,
+        remap: dict[str, str] | None = None,
+        start_offset: float = 0.0,
         stop: threading.Event | None = None,
     ) -> None:
         if not rate >= 0:
             raise ReplayError(f"rate must be >= 0, got {rate}")
+        if not start_offset >= 0:
+            raise ReplayError(f"start offset must be >= 0 s, got {start_offset}")
+        if qos not in REPLAY_QOS_NAMES:
+            raise ReplayError(f"unknown QoS {qos!r}; choose one of {', '.join(REPLAY_QOS_NAMES)}")
         self.node, self.bag, self.rate, self.loop = node, Path(bag), rate, loop
         self.max_frames = max_frames
         self.stop = stop or threading.Event()
@@ -102,35 +134,49 @@ class BagReplayer:
                     f"{self.bag}: no topic {', '.join(missing)} (topics: {sorted(types)})"
                 )
             types = {t: types[t] for t in topics}
-        profile = cloud_qos(qos, queue)  # the same for every replayed topic
-        self.reliable = profile.reliability == ReliabilityPolicy.RELIABLE
-        self.publishers = {}
+        self.names = _published_names(types, remap or {}, self.bag)  # bag topic -> published
+        self.start_ns = bag_info(self.bag)["start_ns"] + round(start_offset * 1e9)
+        offers = bag_topic_qos(self.bag) if qos == "bag" else {}
+        self.publishers = {}  # by bag topic
+        self.reliable: set[str] = set()  # bag topics published reliably
         for topic, type_name in types.items():
             try:
                 cls = msg_class(type_name)
             except MessageTypeError as exc:
                 node.get_logger().warning(f"skipping {topic}: {exc}")
-                self.summary.skipped[topic] = type_name
+                self.summary.skipped[self.names[topic]] = type_name
                 continue
-            self.publishers[topic] = node.create_publisher(cls, topic, profile)
+            # Without recorded offers: reliable (never loses a message to a reliable reader).
+            profile = replay_profile(offers.get(topic, []), queue) or cloud_qos(
+                "reliable" if qos == "bag" else qos, queue
+            )
+            if profile.reliability == ReliabilityPolicy.RELIABLE:
+                self.reliable.add(topic)
+            self.publishers[topic] = node.create_publisher(cls, self.names[topic], profile)
         if not self.publishers:
             raise ReplayError(f"{self.bag}: nothing to replay (topics: {sorted(types)})")
         self.cloud_topics = {t for t in self.publishers if types[t] == POINT_CLOUD2}
         # Reliable matches both reliable subscribers and rclpy's best-effort time source.
         self.clock = node.create_publisher(Clock, "/clock", 10) if clock else None
 
+    @property
+    def published_topics(self) -> list[str]:
+        """The names the replayed topics go out on (after remapping), sorted."""
+        return sorted(self.names[t] for t in self.publishers)
+
     def wait_for_subscribers(
         self, count: int, timeout_s: float = 0.0, per_topic: dict[str, int] | None = None
     ) -> bool:
         """Block until every replayed topic has ``count`` subscribers, or the number
-        ``per_topic`` gives for it (False on timeout/stop)."""
-        unknown = sorted(set(per_topic or {}) - set(self.publishers))
+        ``per_topic`` gives for it (by published name; False on timeout/stop)."""
+        unknown = sorted(set(per_topic or {}) - set(self.published_topics))
         if unknown:
             raise ReplayError(f"cannot wait for {', '.join(unknown)}: not replayed")
-        wanted = {topic: (per_topic or {}).get(topic, count) for topic in self.publishers}
+        publishers = {self.names[t]: p for t, p in self.publishers.items()}
+        wanted = {topic: (per_topic or {}).get(topic, count) for topic in publishers}
         deadline = time.monotonic() + timeout_s if timeout_s > 0 else float("inf")
         while not self.stop.is_set():
-            if all(p.get_subscription_count() >= wanted[t] for t, p in self.publishers.items()):
+            if all(p.get_subscription_count() >= wanted[t] for t, p in publishers.items()):
                 return True
             if time.monotonic() >= deadline:
                 return False
@@ -158,16 +204,14 @@ class BagReplayer:
     def _one_pass(self) -> int:
         """Publish the bag once; returns how many messages went out."""
         published = 0
-        bag_start: int | None = None
+        bag_start = self.start_ns  # the bag time of this pass's first moment
         wall_start = time.monotonic()
         last_frame_time: int | None = None  # log time of the max_frames-th cloud
-        for message in read_raw_messages(self.bag, self.publishers):
+        for message in read_raw_messages(self.bag, self.publishers, start_ns=self.start_ns):
             if last_frame_time is not None and (
                 message.log_time_ns > last_frame_time or message.topic in self.cloud_topics
             ):
                 break
-            if bag_start is None:
-                bag_start = message.log_time_ns
             if self.rate > 0:
                 due = wall_start + (message.log_time_ns - bag_start) / 1e9 / self.rate
                 if not self._wait_until(due, wall_start, bag_start):
@@ -201,14 +245,14 @@ class BagReplayer:
         if self.clock is not None:
             self.clock.publish(Clock(clock=ns_to_stamp(message.log_time_ns)))
         self.publishers[message.topic].publish(message.data)
-        counts = self.summary.counts
-        counts[message.topic] = counts.get(message.topic, 0) + 1
+        counts, name = self.summary.counts, self.names[message.topic]
+        counts[name] = counts.get(name, 0) + 1
 
     def _deliver(self) -> None:
         """Let reliable subscribers acknowledge the last messages before the node goes away."""
-        if self.reliable and not self.stop.is_set():
-            for publisher in self.publishers.values():
-                publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
+        if not self.stop.is_set():
+            for topic in self.reliable:
+                self.publishers[topic].wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
 
 
 def run_replay(options: ReplayOptions, ros_args: list[str] | None = None) -> int:
@@ -226,9 +270,11 @@ def run_replay(options: ReplayOptions, ros_args: list[str] | None = None) -> int
             qos=options.qos,
             queue=options.queue,
             max_frames=options.max_frames,
+            remap=options.remap,
+            start_offset=options.start_offset,
             stop=stop,
         )
-        topics = ", ".join(sorted(replayer.publishers))
+        topics = ", ".join(replayer.published_topics)
         per_topic = dict(options.wait_topics)
         every_count = options.wait_subscribers
         if every_count > 0 or per_topic:
