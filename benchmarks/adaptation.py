@@ -102,8 +102,9 @@ def main() -> int:
     args = parse_args()
     import torch
 
+    from dadt_ros.bringup.graph import ADAPTATION, INFERENCE, Monitor, missing_endpoints
+    from dadt_ros.bringup.processes import Child, network_env
     from dadt_ros.models import build_detector, load_config, save_checkpoint
-    from dadt_ros.nodes.bringup import Child, Monitor, network_env
     from dadt_ros.nodes.lifecycle import ros_node
     from dadt_ros.nodes.ros_cloud import cloud_to_msg
     from dadt_ros.pointcloud import xyzi_to_cloud_fields
@@ -169,13 +170,14 @@ def main() -> int:
     )
     stop = threading.Event()
     try:
-        for child in (inference, adaptation):
-            if not child.wait_for(r"ready:", 300, stop):
-                raise RuntimeError(f"{child.name} did not start:\n{child.tail()}")
         with ros_node("bench_adaptation") as node:
             from rclpy.executors import MultiThreadedExecutor
 
             monitor = Monitor(node)
+            for child, wanted in ((inference, INFERENCE), (adaptation, ADAPTATION)):
+                ready = lambda w=wanted: not missing_endpoints(node, w)  # noqa: E731
+                if not monitor.wait_for_graph(ready, 300, stop, lambda c=child: c.code is None):
+                    raise RuntimeError(f"{child.name} did not start:\n{child.tail()}")
             stream = Stream(node, clouds, args.rate)
             executor = MultiThreadedExecutor(num_threads=2, context=node.context)
             executor.add_node(node)

@@ -9,11 +9,14 @@ from pathlib import Path
 import pytest
 
 from dadt_ros.data.shared_data import SharedDataMissing, kitti_0005_root
-from dadt_ros.paths import shared_data_dir
+from dadt_ros.paths import REPO_DIR, shared_data_dir
 
 # One compute thread per process: tests start node subprocesses beside themselves, and OpenMP
 # threads spinning at barriers on an oversubscribed 2-core machine run many times slower.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+# The tests' cache stays in the checkout (shared extracted data), not in ~/.ros/dadt.
+os.environ.setdefault("DADT_CACHE", str(REPO_DIR / ".cache"))
 
 # DDS must never leave this machine (DEVELOPERS.md, network rule).
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

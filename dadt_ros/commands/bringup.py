@@ -86,7 +86,7 @@ def handler(args: argparse.Namespace) -> int:
             raise FileNotFoundError(f"--{name} {path} does not exist")
     if args.record is not None and args.record.exists():
         raise FileExistsError(f"--record {args.record} exists; choose a new file")
-    from dadt_ros.nodes.bringup import BringupOptions, run_bringup
+    from dadt_ros.bringup import BringupOptions, run_bringup
 
     options = BringupOptions(
         bag=args.bag,

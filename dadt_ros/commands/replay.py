@@ -101,6 +101,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="stop after K point clouds (all loops together) and the messages recorded at the "
         "same time as the K-th (its labels)",
     )
+    parser.add_argument(
+        "--summary-json",
+        type=Path,
+        metavar="FILE",
+        help="also write what was replayed (messages per topic, clouds, passes) to FILE as JSON",
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -132,6 +138,7 @@ def handler(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
         max_frames=args.max_frames,
         remap=dict(args.remap or []),
         start_offset=args.start_offset,
+        summary_json=args.summary_json,
     )
     return run_replay(options, ros_args)
 

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from dadt_ros.boxes import as_boxes
-from dadt_ros.paths import REPO_DIR
+from dadt_ros.paths import interfaces_root
 
 INTERFACE_PACKAGES: tuple[str, ...] = ("vision_msgs", "dadt_interfaces")
 POINT_CLOUD2 = "sensor_msgs/msg/PointCloud2"
@@ -38,9 +38,10 @@ class RosTypesError(ValueError):
 
 
 def interfaces_dir() -> Path:
-    """``$DADT_INTERFACES_DIR`` when set, else the repository's ``interfaces/``."""
+    """``$DADT_INTERFACES_DIR`` when set, else the checkout's ``interfaces/`` or the installed
+    packages' ``share/`` (:func:`dadt_ros.paths.interfaces_root`)."""
     env = os.environ.get("DADT_INTERFACES_DIR")
-    root = Path(env) if env else REPO_DIR / "interfaces"
+    root = Path(env) if env else interfaces_root()
     missing = [p for p in INTERFACE_PACKAGES if not any((root / p / "msg").glob("*.msg"))]
     if missing:
         raise RosTypesError(

@@ -9,9 +9,13 @@ from typing import Any
 import yaml
 
 from dadt_ros.models.registry import ModelConfigError
-from dadt_ros.paths import REPO_DIR
+from dadt_ros.paths import REPO_DIR, config_dir, in_checkout
 
-CONFIG_DIR = REPO_DIR / "config" / "models"
+CONFIG_DIR = REPO_DIR / "config" / "models"  # in a checkout; installed: share/dadt_ros/config
+
+
+def _config_folder() -> Path:
+    return CONFIG_DIR if in_checkout() else config_dir() / "models"
 
 
 def resolve_config_path(name_or_path: str | Path) -> Path:
@@ -19,13 +23,12 @@ def resolve_config_path(name_or_path: str | Path) -> Path:
     path = Path(name_or_path)
     if path.exists():
         return path
-    named = CONFIG_DIR / f"{path.name.removesuffix('.yaml')}.yaml"
+    folder = _config_folder()
+    named = folder / f"{path.name.removesuffix('.yaml')}.yaml"
     if named.exists():
         return named
-    known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
-    raise FileNotFoundError(
-        f"no config {name_or_path!r} (known in {CONFIG_DIR}: {', '.join(known)})"
-    )
+    known = sorted(p.stem for p in folder.glob("*.yaml"))
+    raise FileNotFoundError(f"no config {name_or_path!r} (known in {folder}: {', '.join(known)})")
 
 
 def load_config(name_or_path: str | Path) -> dict[str, Any]:

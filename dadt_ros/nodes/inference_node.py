@@ -14,6 +14,7 @@ config/inference_node.yaml -p checkpoint:=model.pt``.
 
 from __future__ import annotations
 
+import json
 import sys
 import threading
 import time
@@ -119,6 +120,18 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         ),
     ),
 }
+
+
+def swap_entry(record: SwapRecord) -> dict[str, Any]:
+    """One model change as the ``swaps_json`` diagnostic lists it."""
+    gap_ms = None if record.gap_s is None else round(1e3 * record.gap_s, 1)
+    return {
+        "from": record.previous_version,
+        "to": record.version,
+        "kind": record.kind,
+        "validated_ms": round(1e3 * record.validated_s),
+        "gap_ms": gap_ms,
+    }
 
 
 class InferenceNode(Node):
@@ -377,6 +390,8 @@ class InferenceNode(Node):
         gaps = [r.gap_s for r in self.holder.swaps if r.gap_s is not None]
         values["swaps"] = str(counts["swaps"])
         values["swap_gaps_ms"] = ",".join(f"{1e3 * g:.1f}" for g in gaps)
+        # Every model change, in order, for tools that report them (dadt bringup).
+        values["swaps_json"] = json.dumps([swap_entry(r) for r in self.holder.swaps])
         return values
 
     def _publish_diagnostics(self) -> None:

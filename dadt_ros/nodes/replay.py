@@ -8,9 +8,10 @@ the options are a :class:`ReplayOptions` (the command layer parses them).
 
 from __future__ import annotations
 
+import json
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from rclpy.duration import Duration
@@ -73,6 +74,7 @@ class ReplayOptions:
     max_frames: int | None = None
     remap: dict[str, str] = field(default_factory=dict)  # bag topic -> published name
     start_offset: float = 0.0  # seconds into the bag
+    summary_json: Path | None = None  # where the summary goes as JSON too (for dadt bringup)
 
 
 @dataclass
@@ -293,4 +295,6 @@ def run_replay(options: ReplayOptions, ros_args: list[str] | None = None) -> int
         print(f"replaying {options.bag} at rate {options.rate:g} on {topics}", flush=True)
         summary = replayer.run()
     print(summary.format(), flush=True)
+    if options.summary_json is not None:
+        Path(options.summary_json).write_text(json.dumps(asdict(summary)), encoding="utf-8")
     return 0

@@ -12,11 +12,11 @@ import pytest
 pytest.importorskip("rclpy")
 
 from adaptation_data import sensor_frames, tiny_checkpoint  # noqa: E402
-from ros_harness import RosProcess, dadt_command  # noqa: E402
+from ros_harness import RosProcess, dadt_command, ros_env  # noqa: E402
 
+from dadt_ros.bringup.processes import network_env  # noqa: E402
 from dadt_ros.cli import main  # noqa: E402
 from dadt_ros.data.bags import read_detections, write_bag  # noqa: E402
-from dadt_ros.nodes.bringup import network_env  # noqa: E402
 
 FAST_ADAPTATION = """\
 dadt_adaptation:
@@ -61,6 +61,8 @@ def test_bad_options_give_one_clear_error(tmp_path, bag, capsys):
 
 
 def test_bringup_adapts_swaps_and_reports(ros_domain, tmp_path, bag, checkpoint):
+    """The children's ROS log lines carry no message text here: readiness, swaps and counts
+    must come from the graph, /diagnostics and the topics."""
     params = tmp_path / "params.yaml"
     params.write_text(FAST_ADAPTATION)
     record, renders = tmp_path / "out.mcap", tmp_path / "png"
@@ -81,7 +83,8 @@ def test_bringup_adapts_swaps_and_reports(ros_domain, tmp_path, bag, checkpoint)
             str(renders),
             "--work-dir",
             str(tmp_path / "work"),
-        )
+        ),
+        ros_env(RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] [{name}]"),
     )
     code = run.wait(180)
     output = run.output()
@@ -97,6 +100,8 @@ def test_bringup_adapts_swaps_and_reports(ros_domain, tmp_path, bag, checkpoint)
     assert before and after, output
     assert f"8 PNGs in {renders}" in output and len(list(renders.glob("*.png"))) == 8
     assert read_detections(record), "the recording holds no detections"
+    inference_log = (tmp_path / "work" / "logs" / "inference.log").read_text()
+    assert "ready: serving" not in inference_log and "swapped model" not in inference_log
 
 
 def test_ctrl_c_stops_every_child_cleanly(ros_domain, tmp_path, bag, checkpoint):

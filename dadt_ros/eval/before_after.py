@@ -1,0 +1,51 @@
+"""The AP of models before and after an adaptation on named held-out frames: the score the
+adaptation gate validates with (:func:`dadt_ros.dadt.tuner.validation_score`)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from dadt_ros.data.frame import LabelledFrame
+
+
+@dataclass(frozen=True)
+class HeldOut:
+    """Frames kept out of training, named: ``where`` says which split they are."""
+
+    frames: list[LabelledFrame]
+    where: str
+
+    @property
+    def names(self) -> list[str]:
+        return [frame.frame_id for frame in self.frames]
+
+    def labelled(self) -> HeldOut:
+        return HeldOut([f for f in self.frames if len(f.boxes)], self.where)
+
+
+@dataclass(frozen=True)
+class ModelScore:
+    label: str  # "before" / "after"
+    version: str
+    checkpoint: Path
+    score: float
+
+
+def held_out_scores(
+    models: Sequence[tuple[str, str, Path]], held_out: HeldOut, metric: str
+) -> list[ModelScore]:
+    """``(label, version, checkpoint)`` each scored on the labelled frames of ``held_out``
+    (mean over classes: KITTI moderate 3D AP R40, or Waymo LEVEL_1 AP)."""
+    from dadt_ros.dadt.tuner import validation_score
+    from dadt_ros.models.checkpoint import load_checkpoint
+
+    frames = held_out.labelled().frames
+    if not frames:
+        raise ValueError(f"no labelled {held_out.where} to evaluate on")
+    scores = []
+    for label, version, path in models:
+        model, _ = load_checkpoint(path)
+        scores.append(ModelScore(label, version, path, validation_score(model, frames, metric)))
+    return scores
