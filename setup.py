@@ -16,6 +16,9 @@ setup(
         (f"share/{package_name}", ["package.xml"]),
         (f"share/{package_name}/config", glob("config/*.yaml") + glob("config/*.xml")),
         (f"share/{package_name}/config/models", glob("config/models/*.yaml")),
+        (f"share/{package_name}/launch", glob("launch/*.launch.py")),
+        (f"share/{package_name}/rviz", glob("rviz/*.rviz")),
+        (f"share/{package_name}/bags", glob("bags/*.mcap") + glob("bags/*.md")),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
@@ -28,6 +31,8 @@ setup(
             "dadt = dadt_ros.cli:main",
             "inference_node = dadt_ros.nodes.inference_node:main",
             "adaptation_node = dadt_ros.nodes.adaptation_node:main",
+            "replay = dadt_ros.commands.replay:main",
+            "record = dadt_ros.commands.record:main",
         ],
     },
 )
