@@ -10,16 +10,29 @@
   <maintainer email="dadt-ros@example.com">dadt_ros developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- ROS packages the Python code imports (test/test_package_xml.py keeps this list whole). -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>action_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>vision_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>dadt_interfaces</exec_depend>
+  <!-- launch/dadt.launch.py; RViz only with rviz:=true. -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>rviz2</exec_depend>
+
+  <!-- System Python packages (rosdep keys). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-sklearn</exec_depend>
@@ -27,8 +40,12 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-shapely</exec_depend>
+  <exec_depend>python3-apsw</exec_depend>
+  <!-- From PyPI, pinned in requirements.txt: rosdep's "-pip" keys install them with pip. -->
   <exec_depend>python3-pytorch-pip</exec_depend>
+  <exec_depend>python3-spconv-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-umap-learn-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
