@@ -58,10 +58,20 @@ def config_dir() -> Path:
 
 def interfaces_root() -> Path:
     """The directory holding ``<package>/msg/*.msg`` of the interface packages: the checkout's
-    ``interfaces/``, else the ``share/`` they were installed into."""
+    ``interfaces/``, else the ``share/`` dadt_interfaces was installed into (which holds the
+    others too only in a merged install: see :func:`interface_msg_dir`)."""
     if in_checkout():
         return REPO_DIR / "interfaces"
     return _installed_share(INTERFACES_PACKAGE).parent
+
+
+def interface_msg_dir(package: str) -> Path:
+    """The ``msg/`` directory of interface package ``package``: in the checkout's
+    ``interfaces/``, else in the package's own share directory (colcon installs each package
+    into a prefix of its own by default)."""
+    if in_checkout():
+        return REPO_DIR / "interfaces" / package / "msg"
+    return _installed_share(package) / "msg"
 
 
 def shared_data_dir() -> Path:

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from dadt_ros.boxes import as_boxes
-from dadt_ros.paths import interfaces_root
+from dadt_ros.paths import interface_msg_dir, interfaces_root
 
 INTERFACE_PACKAGES: tuple[str, ...] = ("vision_msgs", "dadt_interfaces")
 POINT_CLOUD2 = "sensor_msgs/msg/PointCloud2"
@@ -51,16 +51,32 @@ def interfaces_dir() -> Path:
     return root
 
 
+def interface_msg_dirs() -> dict[str, Path]:
+    """Package -> its ``msg/`` directory: under ``$DADT_INTERFACES_DIR`` when set, else in the
+    checkout or the installed packages (:func:`dadt_ros.paths.interface_msg_dir`)."""
+    env = os.environ.get("DADT_INTERFACES_DIR")
+    if env:
+        root = interfaces_dir()
+        return {package: root / package / "msg" for package in INTERFACE_PACKAGES}
+    dirs = {package: interface_msg_dir(package) for package in INTERFACE_PACKAGES}
+    missing = [p for p, d in dirs.items() if not any(d.glob("*.msg"))]
+    if missing:
+        raise RosTypesError(
+            f"no .msg files for {', '.join(missing)} in {', '.join(str(dirs[p]) for p in missing)}"
+            " (set DADT_INTERFACES_DIR to a directory holding <package>/msg/*.msg)"
+        )
+    return dirs
+
+
 @functools.cache
 def typestore() -> Any:
     """The ROS 2 Jazzy typestore with vision_msgs and dadt_interfaces registered (built once)."""
     from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
-    root = interfaces_dir()
     types: dict = {}
-    for package in INTERFACE_PACKAGES:
-        for path in sorted((root / package / "msg").glob("*.msg")):
+    for package, msg_dir in interface_msg_dirs().items():
+        for path in sorted(msg_dir.glob("*.msg")):
             try:
                 types.update(get_types_from_msg(path.read_text(), f"{package}/msg/{path.stem}"))
             except TypesysError as exc:
