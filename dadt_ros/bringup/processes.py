@@ -32,9 +32,24 @@ def network_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
     return env
 
 
+#: Relative topic names the nodes may use, mapped to the names bringup replays, records and
+#: watches. A rule only applies to a name that resolves to its left side (here /points, ...),
+#: so nodes that already use these absolute names are unchanged.
+TOPIC_REMAPS = {
+    "points": "/points",
+    "labels": "/labels",
+    "detections": "/dadt/detections",
+    "markers": "/dadt/markers",
+    "model_update": "/dadt/model_update",
+}
+
+
 def node_argv(module: str, params: list[Path], overrides: dict[str, Any]) -> list[str]:
-    """``python -m dadt_ros.nodes.MODULE --ros-args`` with parameter files and overrides."""
+    """``python -m dadt_ros.nodes.MODULE --ros-args`` with the topic remaps, parameter files and
+    overrides."""
     argv = [sys.executable, "-m", f"dadt_ros.nodes.{module}", "--ros-args"]
+    for name, target in TOPIC_REMAPS.items():
+        argv += ["-r", f"{name}:={target}"]
     for path in params:
         argv += ["--params-file", str(path)]
     for name, value in overrides.items():

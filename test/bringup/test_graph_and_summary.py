@@ -90,3 +90,19 @@ def test_swaps_come_from_the_diagnostic_entries():
     assert swap_lines({"swaps_json": "{oops"}) == [
         "swaps: unreadable swaps_json diagnostic '{oops'"
     ]
+
+
+def test_node_remaps_send_relative_names_where_bringup_looks(context):
+    from dadt_ros.bringup.processes import node_argv
+
+    argv = node_argv("inference_node", [], {})
+    ros_args = argv[argv.index("--ros-args") :]
+    node = rclpy.create_node("remapped", context=context, cli_args=ros_args)
+    try:
+        relative = node.create_publisher(Detection3DArray, "detections", 10)
+        absolute = node.create_publisher(Detection3DArray, "/dadt/detections", 10)
+        cloud = node.create_subscription(PointCloud2, "points", lambda _: None, 10)
+        assert relative.topic_name == absolute.topic_name == "/dadt/detections"
+        assert cloud.topic_name == "/points"
+    finally:
+        node.destroy_node()
