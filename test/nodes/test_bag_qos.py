@@ -34,7 +34,8 @@ from dadt_ros.nodes.bag_qos import offer_of, replay_profile  # noqa: E402
 
 START_NS = 1_650_000_000_000_000_000
 PERIOD_NS = 100_000_000
-FRAMES = 60  # a 6 s pass: the late subscriber joins long before a loop could resend
+FRAMES = 60
+LONG = 400  # a 40 s replay, stopped once checked: it outlasts a late subscriber's match
 NEVER = QosTime(2147483647, 4294967295)  # rosbag2's "infinite" in metadata
 LATCHED = Qos(
     QosHistory.KEEP_LAST,
@@ -96,7 +97,7 @@ def tf_static(store, ros1: bool):
     return types["tf2_msgs/msg/TFMessage"](transforms=[transform])
 
 
-def rosbags_bag(tmp_path: Path) -> Path:
+def rosbags_bag(tmp_path: Path, frames: int = FRAMES) -> Path:
     """rosbag2 (MCAP) written by rosbags: latched /tf_static once, then best-effort clouds."""
     store = get_typestore(Stores.ROS2_JAZZY)
     path = tmp_path / "latched"
@@ -110,13 +111,13 @@ def rosbags_bag(tmp_path: Path) -> Path:
         writer.write(
             tf, START_NS, store.serialize_cdr(tf_static(store, False), "tf2_msgs/msg/TFMessage")
         )
-        for i in range(FRAMES):
+        for i in range(frames):
             msg = store.serialize_cdr(cloud(store, i, False), "sensor_msgs/msg/PointCloud2")
             writer.write(points, START_NS + i * PERIOD_NS, msg)
     return path
 
 
-def converted_rosbag1_bag(tmp_path: Path) -> Path:
+def converted_rosbag1_bag(tmp_path: Path, frames: int = FRAMES) -> Path:
     """A ROS 1 bag (latched /tf_static, clouds) turned into rosbag2 MCAP by rosbags' converter."""
     from rosbags.convert.converter import convert
 
@@ -133,7 +134,7 @@ def converted_rosbag1_bag(tmp_path: Path) -> Path:
         writer.write(
             tf, START_NS, store.serialize_ros1(tf_static(store, True), "tf2_msgs/msg/TFMessage")
         )
-        for i in range(FRAMES):
+        for i in range(frames):
             msg = store.serialize_ros1(cloud(store, i, True), "sensor_msgs/msg/PointCloud2")
             writer.write(points, START_NS + i * PERIOD_NS, msg)
     target = tmp_path / "converted"
@@ -158,9 +159,10 @@ def test_bags_from_other_tools_read_with_their_qos(tmp_path, maker):
     assert frames[7].stamp_ns == START_NS + 7 * PERIOD_NS
 
 
-def late_latched_subscriber(bag: Path, qos: str) -> tuple[list, int]:
+def late_latched_subscriber(bag: Path, qos: str, expect: bool = True) -> tuple[list, int]:
     """Replay ``bag``; once five clouds arrived, subscribe to /tf_static transient-local.
-    Returns what that subscriber got within 3 s (scaled) and when it subscribed (ns)."""
+    Returns what that subscriber got and when it subscribed (ns): within 3 s (scaled) when a
+    message is expected, else in 3 s (a delivery takes well under one, see the other test)."""
     # Best effort matches the clouds whether the bag offers them reliably or not.
     with collecting({"/points": PointCloud2}, qos=BEST_EFFORT) as collector:
         with ros_process(
@@ -175,13 +177,16 @@ def late_latched_subscriber(bag: Path, qos: str) -> tuple[list, int]:
                 lambda msg, info: collector.add("/tf_static", msg, info),
                 LATE_LATCHED,
             )
-            collector.wait_for("/tf_static", 1, timeout=3)
+            if expect:
+                collector.wait_for("/tf_static", 1, timeout=3)
+            else:
+                time.sleep(3.0)
             return collector.messages("/tf_static"), joined_ns
 
 
 @pytest.mark.parametrize("maker", sorted(BAG_MAKERS))
 def test_replay_keeps_latching_for_a_late_subscriber(ros_domain, tmp_path, maker):
-    received, joined_ns = late_latched_subscriber(BAG_MAKERS[maker](tmp_path), "bag")
+    received, joined_ns = late_latched_subscriber(BAG_MAKERS[maker](tmp_path, LONG), "bag")
     assert len(received) == 1
     assert received[0].msg.transforms[0].child_frame_id == "lidar"
     assert received[0].msg.transforms[0].transform.translation.z == pytest.approx(1.8)
@@ -190,7 +195,7 @@ def test_replay_keeps_latching_for_a_late_subscriber(ros_domain, tmp_path, maker
 
 def test_a_volatile_replay_loses_the_latched_message(ros_domain, tmp_path):
     """What the bag's QoS prevents: one profile for every topic, as replay used to do."""
-    received, _ = late_latched_subscriber(rosbags_bag(tmp_path), "reliable")
+    received, _ = late_latched_subscriber(rosbags_bag(tmp_path, LONG), "reliable", expect=False)
     assert received == []
 
 
