@@ -46,6 +46,8 @@
   <exec_depend>python3-spconv-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-umap-learn-pip</exec_depend>
+  <exec_depend>python3-onnx-pip</exec_depend>
+  <exec_depend>python3-onnxruntime-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

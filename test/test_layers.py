@@ -17,6 +17,13 @@ import dadt_ros
 
 PACKAGE_ROOT = Path(dadt_ros.__file__).resolve().parent
 LAYERS = ("core", "nodes", "bringup", "commands", "cli")  # lowest first
+#: Deliberate loops, each through one import inside a function: (importer, imported) -> why.
+#: Every entry must still exist (a stale one fails), so the list only ever names real edges.
+ALLOWED_EDGES = {
+    ("dadt_ros.dadt.experiments.registry", "dadt_ros.dadt.experiments.studies"): (
+        "experiments() imports the studies package so that each study registers itself"
+    ),
+}
 
 
 def module_name(path: Path, root: Path = PACKAGE_ROOT) -> str:
@@ -111,7 +118,12 @@ def test_no_module_imports_a_layer_above_its_own():
 
 
 def test_no_import_loops():
-    assert import_cycles(import_graph()) == []
+    graph = import_graph()
+    stale = [edge for edge in ALLOWED_EDGES if edge[1] not in graph.get(edge[0], set())]
+    assert stale == [], "ALLOWED_EDGES names imports that no longer exist"
+    for importer, imported in ALLOWED_EDGES:
+        graph[importer] = graph[importer] - {imported}
+    assert import_cycles(graph) == []
 
 
 def test_the_checks_see_loops_and_upward_imports(tmp_path):

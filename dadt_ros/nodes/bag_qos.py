@@ -10,6 +10,7 @@ latched topic such as ``/tf_static`` reaches subscribers that join after it went
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TypeVar
 
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -28,12 +29,18 @@ def _time(duration: Duration) -> QosTime:
     return QosTime(sec, nsec)
 
 
+PolicyT = TypeVar("PolicyT", QosHistory, QosReliability, QosDurability, QosLiveliness)
+
+
+def named(enum: type[PolicyT], policy: object) -> PolicyT:
+    """``policy`` (an rclpy policy) as the rosbags member of the same name, else UNKNOWN:
+    rclpy and rosbags name the policies alike."""
+    members = enum.__members__
+    return members.get(getattr(policy, "name", ""), members["UNKNOWN"])
+
+
 def offer_of(profile: QoSProfile) -> Qos:
     """The rosbag2 metadata entry of one publisher's offered QoS (from the ROS graph)."""
-
-    def named(enum: type, policy: object):  # rclpy and rosbags name the policies alike
-        return enum.__members__.get(getattr(policy, "name", ""), enum.UNKNOWN)
-
     return Qos(
         history=named(QosHistory, profile.history),
         depth=int(profile.depth),
