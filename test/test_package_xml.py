@@ -27,7 +27,14 @@ PYTHON_KEYS = {
     "onnx": "python3-onnx-pip",
     "onnxruntime": "python3-onnxruntime-pip",
 }
-PIP_ONLY = {"torch", "spconv", "rosbags", "umap", "onnx", "onnxruntime"}  # not packaged for Ubuntu in usable versions
+PIP_ONLY = {
+    "torch",
+    "spconv",
+    "rosbags",
+    "umap",
+    "onnx",
+    "onnxruntime",
+}  # not packaged for Ubuntu in usable versions
 #: ROS packages the launch file uses that this machine cannot install (no ament index entry)
 ROS_WITHOUT_INDEX = {"launch", "launch_ros"}
 
