@@ -10,6 +10,7 @@ index, where ``setup.py``'s ``data_files`` put them.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 PACKAGE_NAME = "dadt_ros"
@@ -28,21 +29,23 @@ def in_checkout() -> bool:
 
 
 def _installed_share(package: str) -> Path:
+    """``share/<package>`` of an installed package: from the ament index (a sourced workspace
+    or ROS installation), else under this interpreter's prefix, where a plain ``pip install``
+    puts ``setup.py``'s data files."""
     try:
         from ament_index_python.packages import (
             PackageNotFoundError,
             get_package_share_directory,
         )
-    except ImportError as exc:
-        raise InstallError(
-            f"{PACKAGE_DIR} is not in a checkout and ament_index_python is missing ({exc})"
-        ) from exc
-    try:
+
         return Path(get_package_share_directory(package))
-    except PackageNotFoundError as exc:
+    except (ImportError, PackageNotFoundError) as exc:
+        beside_python = Path(sys.prefix) / "share" / package
+        if (beside_python / "package.xml").is_file():
+            return beside_python
         raise InstallError(
-            f"{package} is not in the ament index (AMENT_PREFIX_PATH); source the workspace's "
-            "install/setup.bash"
+            f"{package} is neither in the ament index (AMENT_PREFIX_PATH: source the "
+            f"workspace's install/setup.bash) nor in {beside_python} ({exc})"
         ) from exc
 
 

@@ -46,5 +46,17 @@ def test_an_installed_copy_uses_the_ament_index(tmp_path, monkeypatch):
     assert paths.config_dir() == ros / "share" / "dadt_ros" / "config"
     assert paths.interface_msg_dir("dadt_interfaces") == msgs / "share" / "dadt_interfaces" / "msg"
     monkeypatch.setenv("AMENT_PREFIX_PATH", str(msgs))
+    monkeypatch.setattr(paths.sys, "prefix", str(tmp_path / "venv"))
     with pytest.raises(paths.InstallError, match="source the workspace"):
         paths.share_dir()
+
+
+def test_a_pip_installed_copy_uses_its_prefix(tmp_path, monkeypatch):
+    """pip puts data_files under sys.prefix, which no ament index lists."""
+    monkeypatch.setattr(paths, "in_checkout", lambda: False)
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path / "nothing"))
+    share = tmp_path / "venv" / "share" / "dadt_ros"
+    share.mkdir(parents=True)
+    (share / "package.xml").write_text("<package/>")
+    monkeypatch.setattr(paths.sys, "prefix", str(tmp_path / "venv"))
+    assert paths.share_dir() == share
