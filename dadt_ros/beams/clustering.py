@@ -21,7 +21,6 @@ from __future__ import annotations
 import numpy as np
 
 from dadt_ros.beams.peaks import find_peaks
-
 from dadt_ros.beams.spherical import BeamError
 
 METHODS = ("histogram", "kmeans")

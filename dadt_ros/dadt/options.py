@@ -119,7 +119,7 @@ class Option:
         if self.range is not None:
             if isinstance(value, float) and not math.isfinite(value):
                 return f"{self.name} must be finite, got {value}"
-            if value not in self.range:
+            if value not in self.range:  # type: ignore[operator]  # numbers, checked above
                 return f"{self.name} must be in {self.range}, got {value}"
         return None
 
@@ -464,7 +464,7 @@ class FinetuneOptions:
 
     def problems(self) -> list[str]:
         found = problems(self.options())
-        if self.classes is not None and not all(self.class_names()):
+        if self.classes is not None and not all(self.class_names() or ()):
             found.append(f"classes {self.classes!r} holds an empty class name")
         return found
 
@@ -518,7 +518,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser.add_argument(
             option.cli,
             dest=option.name,
-            type=None if option.choices else _argument_type(option),
+            type=None if option.choices else _argument_type(option),  # type: ignore[arg-type]
             choices=option.choices,
             default=option.default,
             metavar=None if option.choices else option.name.upper(),
