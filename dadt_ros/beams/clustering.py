@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dadt_ros.beams.peaks import find_peaks
 from dadt_ros.beams.spherical import BeamError
 
 METHODS = ("histogram", "kmeans")
@@ -53,9 +54,7 @@ class BlockClusters:
 
     def _natural_centres(self) -> np.ndarray:
         smooth = np.convolve(np.pad(self.counts, 2), _SMOOTHING, mode="valid")
-        from scipy.signal import find_peaks  # scipy.signal takes seconds to import
-
-        peaks = list(find_peaks(np.r_[0.0, smooth, 0.0], distance=_MIN_SEPARATION_BINS)[0] - 1)
+        peaks = list(find_peaks(np.r_[0.0, smooth, 0.0], distance=_MIN_SEPARATION_BINS) - 1)
         if not peaks:
             return np.array([float(self.values.mean())])
         # Merge neighbours whose valley is more than half the lower peak: one noisy beam.
@@ -88,8 +87,8 @@ class BlockClusters:
         if len(centres) < 2:
             return centres
         table = self._sector_counts(centres)
-        centres = list(centres)
-        while len(centres) > 1:
+        merged = list(centres)
+        while len(merged) > 1:
             total = table.sum(axis=1)
             present = table >= np.maximum(2.0, 0.1 * total[:, None] / _AZIMUTH_SECTORS)
             first_smaller = total[:-1] <= total[1:]
@@ -102,14 +101,14 @@ class BlockClusters:
             split = np.flatnonzero(contained < _SPLIT_CONTAINMENT)
             if split.size == 0:
                 break
-            i = int(split[np.argmin(np.diff(centres)[split])])
-            centres[i] = (centres[i] * total[i] + centres[i + 1] * total[i + 1]) / max(
+            i = int(split[np.argmin(np.diff(merged)[split])])
+            merged[i] = (merged[i] * total[i] + merged[i + 1] * total[i + 1]) / max(
                 total[i] + total[i + 1], 1.0
             )
             table[i] += table[i + 1]
-            del centres[i + 1]
+            del merged[i + 1]
             table = np.delete(table, i + 1, axis=0)
-        return np.asarray(centres)
+        return np.asarray(merged)
 
     def _with_count(self, num_beams: int) -> np.ndarray:
         """Natural centres merged (closest pair first) or split (widest beam first) to a count."""

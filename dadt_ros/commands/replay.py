@@ -4,6 +4,7 @@ replacement for ``ros2 bag play`` where no ROS 2 CLI is installed)."""
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from dadt_ros.commands._argtypes import non_negative_float, positive_int
@@ -17,8 +18,16 @@ def topic_count(text: str) -> tuple[str, int]:
     return topic, positive_int(count)
 
 
+def remap_rule(text: str) -> tuple[str, str]:
+    """``FROM:=TO`` (the ROS remapping syntax), both sides non-empty."""
+    source, sep, target = text.partition(":=")
+    if not sep or not source or not target:
+        raise argparse.ArgumentTypeError(f"expected FROM:=TO, got {text!r}")
+    return source, target
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The replay options (shared by ``dadt replay`` and ``python -m dadt_ros.nodes.replay``)."""
+    """The replay options (shared by ``dadt replay`` and ``python -m dadt_ros.commands.replay``)."""
     parser.add_argument("bag", type=Path, help="X.mcap, X.db3 or a rosbag2 directory")
     parser.add_argument(
         "--rate",
@@ -37,12 +46,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--qos",
-        choices=("sensor_data", "reliable"),
-        default="reliable",
-        help="sensor_data: best effort, depth 5; reliable: depth --queue (default: reliable)",
+        choices=("bag", "sensor_data", "reliable"),
+        default="bag",
+        help="bag: each topic as its recorded publishers offered it (rosbag2's "
+        "offered_qos_profiles, transient-local latching included; reliable where the bag has "
+        "none); sensor_data: best effort, depth 5; reliable: depth --queue (default: bag)",
     )
     parser.add_argument(
-        "--queue", type=positive_int, default=10, help="history depth of reliable publishers"
+        "--queue",
+        type=positive_int,
+        default=10,
+        help="history depth of reliable publishers (the least for bag QoS; default: 10)",
+    )
+    parser.add_argument(
+        "--remap",
+        type=remap_rule,
+        action="append",
+        metavar="FROM:=TO",
+        help="publish bag topic FROM on TO (repeatable)",
+    )
+    parser.add_argument(
+        "--start-offset",
+        type=non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="start S seconds after the bag's first message (every loop too; default: 0)",
     )
     parser.add_argument(
         "--wait-subscribers",
@@ -56,8 +84,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=topic_count,
         action="append",
         metavar="TOPIC=N",
-        help="before publishing, wait until TOPIC has N subscribers (repeatable; overrides "
-        "--wait-subscribers for that topic)",
+        help="before publishing, wait until TOPIC (its name after --remap) has N subscribers "
+        "(repeatable; overrides --wait-subscribers for that topic)",
     )
     parser.add_argument(
         "--wait-timeout",
@@ -73,6 +101,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="stop after K point clouds (all loops together) and the messages recorded at the "
         "same time as the K-th (its labels)",
     )
+    parser.add_argument(
+        "--summary-json",
+        type=Path,
+        metavar="FILE",
+        help="also write what was replayed (messages per topic, clouds, passes) to FILE as JSON",
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -87,7 +121,34 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=handler)
 
 
-def handler(args: argparse.Namespace) -> int:
-    from dadt_ros.nodes.replay import run_replay
+def handler(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
+    from dadt_ros.nodes.replay import ReplayOptions, run_replay
 
-    return run_replay(args)
+    options = ReplayOptions(
+        bag=args.bag,
+        rate=args.rate,
+        loop=args.loop,
+        topics=args.topics,
+        clock=args.clock,
+        qos=args.qos,
+        queue=args.queue,
+        wait_subscribers=args.wait_subscribers,
+        wait_topics=dict(args.wait_topic or []),
+        wait_timeout=args.wait_timeout,
+        max_frames=args.max_frames,
+        remap=dict(args.remap or []),
+        start_offset=args.start_offset,
+        summary_json=args.summary_json,
+    )
+    return run_replay(options, ros_args)
+
+
+def main(args: list[str] | None = None) -> int:
+    """``python -m dadt_ros.commands.replay BAG [options] [--ros-args ...]``."""
+    from dadt_ros.commands._ros_entry import ros_entry_point
+
+    return ros_entry_point("replay", add_arguments, handler, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
