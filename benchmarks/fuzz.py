@@ -41,7 +41,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dadt_ros.paths import REPO_DIR, cache_dir  # noqa: E402
+from dadt_ros.paths import cache_dir, config_dir  # noqa: E402
 
 KITTI_FRAME = cache_dir() / "kitti_0005" / "training" / "velodyne" / "000000.bin"
 DETECTIONS = "/dadt/detections"
@@ -160,7 +160,8 @@ class Probe:
 def run(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
     from rclpy.executors import SingleThreadedExecutor
 
-    from dadt_ros.nodes.bringup import Child, network_env
+    from dadt_ros.bringup.graph import INFERENCE, missing_endpoints
+    from dadt_ros.bringup.processes import Child, network_env, node_argv
     from dadt_ros.nodes.lifecycle import ros_node
     from dadt_ros.nodes.ros_cloud import cloud_to_msg, ns_to_stamp
     from dadt_ros.pointcloud import xyzi_to_cloud_fields
@@ -177,11 +178,10 @@ def run(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
     real = cloud_to_msg(xyzi_to_cloud_fields(points, frame_id="lidar"))
     rng = np.random.default_rng(args.seed)
     kinds = list(KINDS)
-    argv = [sys.executable, "-m", "dadt_ros.nodes.inference_node", "--ros-args"]
-    argv += ["--params-file", str(REPO_DIR / "config" / "inference_node.yaml")]
-    argv += ["-p", f"checkpoint:={checkpoint}", "-p", "qos:=reliable"]
-    argv += ["-p", "score_threshold:=0.0", "-p", f"max_points:={MAX_POINTS}"]
-    node_proc = Child("inference", argv, env, folder / "inference.log", "ready: serving")
+    overrides = {"checkpoint": checkpoint, "qos": "reliable", "score_threshold": 0.0}
+    overrides["max_points"] = MAX_POINTS
+    argv = node_argv("inference_node", [config_dir() / "inference_node.yaml"], overrides)
+    node_proc = Child("inference", argv, env, folder / "inference.log")
     sent: Counter[str] = Counter()
     real_sent: list[int] = []
     unanswered: list[int] = []
@@ -193,8 +193,11 @@ def run(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
         try:
-            if not node_proc.wait_for("ready: serving", 180, threading.Event()):
-                raise RuntimeError(f"the node did not start:\n{node_proc.tail()}")
+            deadline = time.monotonic() + 180
+            while missing_endpoints(node, INFERENCE):
+                if node_proc.code is not None or time.monotonic() > deadline:
+                    raise RuntimeError(f"the node did not start:\n{node_proc.tail()}")
+                time.sleep(0.1)
             warm = 0
             while not probe.answered:  # until the path is matched (volatile clouds)
                 warm += 1

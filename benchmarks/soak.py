@@ -38,9 +38,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dadt_ros.paths import REPO_DIR, cache_dir  # noqa: E402
+from dadt_ros.paths import cache_dir, config_dir  # noqa: E402
 
-CONFIG_DIR = REPO_DIR / "config"
 WARM_UP_MIN = 5  # memory growth is measured from here (the target)
 
 
@@ -58,7 +57,7 @@ def soak_bag(kitti_frames: int) -> tuple[Path, str]:
             count = min(kitti_frames, len(dataset))
             write_bag(path, (dataset[i] for i in range(count)))
         return path, f"KITTI 0005, first {kitti_frames} frames"
-    from dadt_ros.nodes.bringup import default_bag
+    from dadt_ros.bringup.run import default_bag
 
     return default_bag(), "sample bag (no KITTI 0005 in the cache)"
 
@@ -145,7 +144,7 @@ def _growth(series: list[float | None], start: int) -> float | None:
 
 class Soak:
     def __init__(self, args: argparse.Namespace, work_dir: Path) -> None:
-        from dadt_ros.nodes.bringup import network_env
+        from dadt_ros.bringup.processes import network_env
 
         self.args, self.work_dir = args, work_dir
         self.env = network_env()
@@ -157,16 +156,16 @@ class Soak:
         self._lock = threading.Lock()
 
     def _argv(self, module: str, overrides: dict[str, Any]) -> list[str]:
-        argv = [sys.executable, "-m", f"dadt_ros.nodes.{module}", "--ros-args"]
-        argv += ["--params-file", str(CONFIG_DIR / f"{module}.yaml")]
-        for name, value in overrides.items():
-            argv += ["-p", f"{name}:={value}"]
-        return argv
+        from dadt_ros.bringup.processes import node_argv
 
-    def _spawn(self, name: str, argv: list[str], ready: str) -> None:
-        from dadt_ros.nodes.bringup import Child
+        return node_argv(module, [config_dir() / f"{module}.yaml"], overrides)
 
-        self.children[name] = Child(name, argv, self.env, self.work_dir / f"{name}.log", ready)
+    def _spawn(self, name: str, argv: list[str]) -> Any:
+        from dadt_ros.bringup.processes import Child
+
+        child = Child(name, argv, self.env, self.work_dir / f"{name}.log")
+        self.children[name] = child
+        return child
 
     def _on_cloud(self, _msg: bytes) -> None:
         with self._lock:
@@ -176,7 +175,7 @@ class Soak:
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import PointCloud2
 
-        from dadt_ros.nodes.bringup import Monitor
+        from dadt_ros.bringup.graph import ADAPTATION, INFERENCE, Monitor, missing_endpoints
         from dadt_ros.nodes.lifecycle import ros_node, stop_on_signals
         from dadt_ros.nodes.qos import cloud_qos
 
@@ -203,17 +202,23 @@ class Soak:
             spinner = threading.Thread(target=executor.spin, daemon=True)
             spinner.start()
             try:
-                self._spawn("inference", self._argv("inference_node", common), "ready: serving")
-                self._spawn("adaptation", self._argv("adaptation_node", adaptation), "ready:")
-                for name, child in self.children.items():
-                    if not child.wait_for(child.ready_pattern, 180, self.stop):
+                nodes = {
+                    "inference": (self._argv("inference_node", common), INFERENCE),
+                    "adaptation": (self._argv("adaptation_node", adaptation), ADAPTATION),
+                }
+                for name, (argv, endpoints) in nodes.items():
+                    child = self._spawn(name, argv)
+                    if not monitor.wait_for_graph(
+                        lambda e=endpoints: not missing_endpoints(node, e),
+                        180,
+                        self.stop,
+                        alive=lambda c=child: c.code is None,
+                    ):
                         raise RuntimeError(f"{name} not ready:\n{child.tail()}")
                 replay = [sys.executable, "-m", "dadt_ros.nodes.replay", str(bag), "--loop"]
                 replay += ["--wait-topic", "/points=3", "--wait-topic", "/labels=1"]
                 replay += ["--wait-timeout", "120"]
-                self._spawn("replay", replay, "^replaying ")
-                if not self.children["replay"].wait_for("^replaying ", 150, self.stop):
-                    raise RuntimeError("the replay did not start")
+                self._spawn("replay", replay)  # it waits for the readers itself
                 self._sample(monitor, result)
             finally:
                 for name in ("replay", "adaptation", "inference"):

@@ -513,6 +513,9 @@ def main(args: list[str] | None = None) -> int:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # SIGINT / SIGTERM: rclpy has shut the context down; a normal stop
+    except RuntimeError:  # rclpy's RCLError when the signal lands while the executor waits
+        if rclpy.ok():
+            raise
     except (AdaptationConfigError, AdaptationError, ParameterException, OSError) as exc:
         print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
         code = 1

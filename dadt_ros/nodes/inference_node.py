@@ -169,7 +169,7 @@ class InferenceNode(Node):
         self.latency = LatencyStats()
         self.slot = LatestSlot()
         self.dropped_points = 0
-        self.received = 0  # = processed + skipped + rejected + errors (+ 1 waiting or running)
+        self.received = 0  # = processed + skipped + rejected + errors + (<= 2 in flight)
         self.rejected: Counter[str] = Counter()
         self._counts_lock = threading.Lock()
         self._warned_at: dict[str, float] = {}
@@ -441,6 +441,9 @@ def main(args: list[str] | None = None) -> int:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # SIGINT / SIGTERM: rclpy has shut the context down; a normal stop
+    except RuntimeError:  # rclpy's RCLError when the signal lands while the executor waits
+        if rclpy.ok():
+            raise
     except (InferenceConfigError, ParameterException, CheckpointError, OSError) as exc:
         print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
         code = 1
