@@ -215,7 +215,7 @@ class Soak:
                         alive=lambda c=child: c.code is None,
                     ):
                         raise RuntimeError(f"{name} not ready:\n{child.tail()}")
-                replay = [sys.executable, "-m", "dadt_ros.nodes.replay", str(bag), "--loop"]
+                replay = [sys.executable, "-m", "dadt_ros.commands.replay", str(bag), "--loop"]
                 replay += ["--wait-topic", "/points=3", "--wait-topic", "/labels=1"]
                 replay += ["--wait-timeout", "120"]
                 self._spawn("replay", replay)  # it waits for the readers itself

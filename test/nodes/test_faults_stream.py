@@ -22,7 +22,7 @@ pytest.importorskip("rclpy")
 
 from adaptation_data import sensor_frames, tiny_checkpoint  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_harness import collecting, node_command, ros_process  # noqa: E402
+from ros_harness import collecting, ros_process, tool_command  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from test_adaptation_node import (  # noqa: E402
     STATUS,
@@ -74,7 +74,7 @@ def test_a_looping_bag_is_buffered_once_and_every_cloud_answered(
     ):
         wait_for_subscribers(collector, {"/points": 2, "/labels": 1})
         with ros_process(
-            node_command("replay", str(looping_bag), *replay), ready="replaying"
+            tool_command("replay", str(looping_bag), *replay), ready="replaying"
         ) as player:
             player.wait(60)
         status = wait_status(

@@ -15,7 +15,7 @@ pytest.importorskip("rclpy")
 from adaptation_data import sensor_frames, tiny_checkpoint  # noqa: E402
 from dadt_interfaces.msg import ModelUpdate  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_harness import collecting, node_command, ros_process  # noqa: E402
+from ros_harness import collecting, ros_process, tool_command  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from test_adaptation_node import (  # noqa: E402
     STATUS,
@@ -49,7 +49,7 @@ def test_worker_killed_mid_run_fails_the_run_and_the_node_carries_on(ros_domain,
         ) as node:
             wait_for_subscribers(collector, {"/points": 1, "/labels": 1})
             with ros_process(
-                node_command("replay", str(bag), "--wait-subscribers", "1"), ready="replaying"
+                tool_command("replay", str(bag), "--wait-subscribers", "1"), ready="replaying"
             ):
                 wait_status(collector, lambda s: s["acknowledged"] == 8, 60)
             assert call(collector, "/dadt_adaptation/adapt").success
