@@ -56,7 +56,7 @@ class Stream:
         self.clouds, self.period = clouds, 1.0 / rate
         self.publisher = node.create_publisher(PointCloud2, "/points", cloud_qos("sensor_data"))
         node.create_subscription(
-            Detection3DArray, "/dadt/detections", self._on_detections, detections_qos()
+            Detection3DArray, "/detections", self._on_detections, detections_qos()
         )
         self.latencies: list[tuple[float, float]] = []  # (monotonic time, seconds)
         self._lock = threading.Lock()

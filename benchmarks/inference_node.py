@@ -186,7 +186,7 @@ def measure(
     diagnostics: list[dict[str, str]] = []
     bench.create_subscription(
         Detection3DArray,
-        "/dadt/detections",
+        "/detections",
         lambda msg: received.setdefault(stamp_to_ns(msg.header.stamp), time.perf_counter()),
         detections_qos(),
     )
@@ -197,7 +197,7 @@ def measure(
         10,
     )
     clouds = bench.create_publisher(PointCloud2, "/points", cloud_qos(args.qos))
-    updates = bench.create_publisher(ModelUpdate, "/dadt/model_update", model_update_qos())
+    updates = bench.create_publisher(ModelUpdate, "/model_update", model_update_qos())
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(bench)
     stop = threading.Event()

@@ -2,12 +2,10 @@
 #   --ros-args --params-file config/adaptation_node.yaml
 # "/**" applies them whatever the node is named or remapped to. Floats must be written as floats
 # (ROS parameters are typed: 1000000 is an integer and is refused for max_grad_norm).
+# Topics are relative names resolved in the node's namespace: points and labels in (labels are
+# vision_msgs/Detection3DArray with the stamp of the cloud they label), model_update out.
 /**:
   ros__parameters:
-    points_topic: /points
-    # vision_msgs/Detection3DArray with the header stamp of the cloud each labels.
-    labels_topic: /labels
-    update_topic: /dadt/model_update
     # Cloud QoS: sensor_data (best effort, what drivers publish) or reliable (bag replay).
     qos: sensor_data
     # Clouds and labels pair when their stamps differ by at most this.

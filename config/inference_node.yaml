@@ -1,16 +1,14 @@
 # Parameters of the inference node (python -m dadt_ros.nodes.inference_node), loaded with
 #   --ros-args --params-file config/inference_node.yaml
-# "/**" applies them whatever the node is named or remapped to.
+# "/**" applies them whatever the node is named or remapped to. Topics are relative names (points
+# in, detections and markers out, model_update in) resolved in the node's namespace: run it with
+# __ns:=/robot1, or move one with -r points:=/lidar/front/points (docs/ros_api.md).
 /**:
   ros__parameters:
     # Checkpoint to serve; "" = the shipped model (dadt_ros/models/pretrained).
     checkpoint: ""
     # Minimum detection score, 0..1; the only parameter that may change while running.
     score_threshold: 0.3
-    input_topic: /points
-    detections_topic: /dadt/detections
-    markers_topic: /dadt/markers
-    update_topic: /dadt/model_update
     # Input cloud QoS: sensor_data (best effort, what drivers publish) or reliable (bag replay).
     qos: sensor_data
     # Clouds with more points are rejected before they are decoded.

@@ -96,13 +96,13 @@ def test_bad_inputs(tmp_path, kwargs, message):
 
 
 def write_detection_bag(path: Path, count: int) -> list[int]:
-    """/points, /labels and /dadt/detections (one box fewer than labelled) per frame."""
+    """/points, /labels and /detections (one box fewer than labelled) per frame."""
     store = typestore()
     stamps = [1_000_000_000 + i * 100_000_000 for i in range(count)]
     with open_bag_writer(path) as writer:
         points = writer.add_connection("/points", POINT_CLOUD2, typestore=store)
         labels = writer.add_connection("/labels", DETECTION3D_ARRAY, typestore=store)
-        dets = writer.add_connection("/dadt/detections", DETECTION3D_ARRAY, typestore=store)
+        dets = writer.add_connection("/detections", DETECTION3D_ARRAY, typestore=store)
         for i, stamp in enumerate(stamps):
             encoded = xyzi_to_cloud_fields(cloud(2000, i), frame_id="velodyne", stamp_ns=stamp)
             writer.write(

@@ -36,8 +36,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--labels-topic", default="/labels", help="label topic (default: /labels)")
     parser.add_argument(
         "--detections-topic",
-        default="/dadt/detections",
-        help="detection topic, drawn when present (default: /dadt/detections)",
+        default="/detections",
+        help="detection topic, drawn when present (default: /detections)",
     )
     parser.add_argument("--max-frames", type=positive_int, metavar="K", help="draw at most K")
     parser.set_defaults(func=handler)

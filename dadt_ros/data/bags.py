@@ -383,7 +383,7 @@ def _decoded(index: int, stamp: int, cloud: Any, labels: Any, path: Path) -> Lab
 # ------------------------------------------------------------------------- any topic, raw
 
 
-DETECTIONS_TOPIC = "/dadt/detections"
+DETECTIONS_TOPIC = "/detections"  # the inference node's, outside any namespace
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """The adaptation node: labelled clouds in, validated detector updates out.
 
-Clouds (``/points``) and their labels (``/labels``, vision_msgs/Detection3DArray with the cloud's
+Clouds (``points``) and their labels (``labels``, vision_msgs/Detection3DArray with the cloud's
 stamp) are paired by stamp and stored in a persisted buffer as they arrive; a frame is
 acknowledged (logged with its stamp) once it is on disk. Every ``train_every_n`` new frames, or
 on the ``~/adapt`` service, a DADT finetuning run starts in a worker process
@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from dadt_interfaces.msg import ModelUpdate
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
@@ -43,6 +43,7 @@ from vision_msgs.msg import Detection3DArray
 
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.ros_types import msg_to_boxes
+from dadt_ros.nodes.diagnostics import DIAGNOSTICS_TOPIC, adaptation_findings, diagnostic_array
 from dadt_ros.nodes.lifecycle import parameter_descriptor
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
 from dadt_ros.nodes.ros_cloud import stamp_to_ns
@@ -65,6 +66,10 @@ from dadt_ros.runtime.intensity import INTENSITY_MODES, normalise_intensity
 from dadt_ros.runtime.stamp_matcher import StampMatcher
 
 NODE_NAME = "dadt_adaptation"
+# Relative names: they resolve in the node's namespace and follow remapping (see inference_node).
+POINTS_TOPIC = "points"
+LABELS_TOPIC = "labels"
+UPDATE_TOPIC = "model_update"
 STATUS_PERIOD_S = 1.0
 WARNING_PERIOD_S = 5.0  # at most one warning per rejection reason this often
 
@@ -73,9 +78,6 @@ WARNING_PERIOD_S = 5.0  # at most one warning per rejection reason this often
 
 #: name -> (default, descriptor); all read-only (a run's settings are fixed when it starts).
 PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
-    "points_topic": ("/points", parameter_descriptor("sensor_msgs/PointCloud2 input")),
-    "labels_topic": ("/labels", parameter_descriptor("vision_msgs/Detection3DArray labels, cloud stamps")),
-    "update_topic": ("/dadt/model_update", parameter_descriptor("dadt_interfaces/ModelUpdate output")),
     "qos": ("sensor_data", parameter_descriptor("QoS of the cloud subscription", choices=CLOUD_QOS_NAMES)),
     "stamp_tolerance_ms": (
         1.0,
@@ -226,24 +228,22 @@ class AdaptationNode(Node):
         self._warned_at: dict[str, float] = {}
         self._closing = False
 
-        self.update_pub = self.create_publisher(
-            ModelUpdate, self.config["update_topic"], model_update_qos()
-        )
+        self.update_pub = self.create_publisher(ModelUpdate, UPDATE_TOPIC, model_update_qos())
         self.status_pub = self.create_publisher(String, "~/status", _status_qos())
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         # One group for the data: frames are stored one at a time, in arrival order, while the
         # status timer and the service run on the executor's other thread.
         data = MutuallyExclusiveCallbackGroup()
         self.create_subscription(
             PointCloud2,
-            self.config["points_topic"],
+            POINTS_TOPIC,
             self._on_cloud,
             cloud_qos(self.config["qos"]),
             callback_group=data,
         )
         self.create_subscription(
             Detection3DArray,
-            self.config["labels_topic"],
+            LABELS_TOPIC,
             self._on_labels,
             detections_qos(),
             callback_group=data,
@@ -479,25 +479,19 @@ class AdaptationNode(Node):
             "updates_published": str(status["updates_published"]),
             "last_metrics": json.dumps(status["last_metrics"]),
         }
-        last_status = status["last_metrics"].get("status")
-        level = (
-            DiagnosticStatus.WARN if last_status in ("diverged", "failed") else DiagnosticStatus.OK
-        )
         message = (
             f"training {status['run']} {status['progress'] or 0:.0f}%"
             if status["state"] == "running"
             else f"idle, serving {status['model_version']}"
         )
-        diagnostic = DiagnosticStatus(
-            level=level,
-            name=f"{self.get_name()}: adaptation",
-            message=message,
-            hardware_id=self.get_fully_qualified_name(),
-            values=[KeyValue(key=k, value=v) for k, v in values.items()],
-        )
         self.diagnostics_pub.publish(
-            DiagnosticArray(
-                header=Header(stamp=self.get_clock().now().to_msg()), status=[diagnostic]
+            diagnostic_array(
+                self.get_clock().now().to_msg(),
+                f"{self.get_name()}: adaptation",
+                self.get_fully_qualified_name(),
+                adaptation_findings(True, status["last_metrics"].get("status")),
+                message,
+                values,
             )
         )
 

@@ -184,7 +184,7 @@ class Monitor:
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 20)
         node.create_subscription(String, ADAPTATION_STATUS, self._on_status, latched)
         node.create_subscription(
-            ModelUpdate, "/dadt/model_update", self._on_update, model_update_qos()
+            ModelUpdate, "/model_update", self._on_update, model_update_qos()
         )
         self._adapt = node.create_client(Trigger, "/dadt_adaptation/adapt")
         self._trigger = Trigger
@@ -366,7 +366,7 @@ def _render(bag: Path, out: Path) -> str:
             colour_by="height",
             points_topic="/points",
             labels_topic="/labels",
-            detections_topic="/dadt/detections",
+            detections_topic="/detections",
             max_frames=None,
         )
     )
@@ -449,7 +449,7 @@ class Bringup:
                 r"ready:",
             )
         if self.record_to is not None:
-            topics = ["/points", "/dadt/detections"]
+            topics = ["/points", "/detections"]
             topics += ["/labels"] if "/labels" in self.info["topics"] else []
             keep = ["--overwrite"] if self.options.record is None else []
             self._spawn(

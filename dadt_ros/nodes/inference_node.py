@@ -29,7 +29,7 @@ import numpy as np
 import rclpy
 import torch
 from dadt_interfaces.msg import ModelUpdate
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
@@ -44,6 +44,13 @@ from visualization_msgs.msg import MarkerArray
 from dadt_ros.beams.mounting import HeightShiftedModel
 from dadt_ros.data.frame import Detections
 from dadt_ros.models.checkpoint import CheckpointError
+from dadt_ros.nodes.diagnostics import (
+    DIAGNOSTICS_TOPIC,
+    ArrivalClock,
+    InferenceFacts,
+    diagnostic_array,
+    inference_findings,
+)
 from dadt_ros.nodes.lifecycle import parameter_descriptor
 from dadt_ros.nodes.markers import detections_to_markers
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
@@ -62,6 +69,12 @@ from dadt_ros.runtime.model_holder import (
 )
 
 NODE_NAME = "dadt_inference"
+# Relative names: they resolve in the node's namespace (__ns:=/robot1 gives /robot1/points) and
+# are moved with remapping (-r points:=/lidar/front), as ROS users expect.
+POINTS_TOPIC = "points"
+DETECTIONS_TOPIC = "detections"
+MARKERS_TOPIC = "markers"
+UPDATE_TOPIC = "model_update"
 DIAGNOSTICS_PERIOD_S = 1.0
 WARNING_PERIOD_S = 5.0  # at most one warning per rejection reason this often
 RELOAD_TIMEOUT_S = 120.0
@@ -89,10 +102,6 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         0.3,
         parameter_descriptor("Minimum detection score", float_range=(0.0, 1.0), read_only=False),
     ),
-    "input_topic": ("/points", parameter_descriptor("sensor_msgs/PointCloud2 input")),
-    "detections_topic": ("/dadt/detections", parameter_descriptor("vision_msgs/Detection3DArray output")),
-    "markers_topic": ("/dadt/markers", parameter_descriptor("visualization_msgs/MarkerArray output")),
-    "update_topic": ("/dadt/model_update", parameter_descriptor("dadt_interfaces/ModelUpdate input")),
     "qos": (
         "sensor_data",
         parameter_descriptor("QoS of the input cloud subscription", choices=CLOUD_QOS_NAMES),
@@ -116,6 +125,22 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         "unit",
         parameter_descriptor(
             "Intensity scaling: unit (0..1 as is), byte (/255), tanh", choices=INTENSITY_MODES
+        ),
+    ),
+    "expected_rate_hz": (
+        0.0,
+        parameter_descriptor(
+            "Diagnostics warn when fewer clouds than this arrive per second; 0 = not checked",
+            float_range=(0.0, 1000.0),
+            read_only=False,
+        ),
+    ),
+    "latency_budget_ms": (
+        0.0,
+        parameter_descriptor(
+            "Diagnostics warn when p95 cloud-to-detections latency exceeds this; 0 = not checked",
+            float_range=(0.0, 1e5),
+            read_only=False,
         ),
     ),
 }
@@ -145,21 +170,19 @@ class InferenceNode(Node):
         self._counts_lock = threading.Lock()
         self._warned_at: dict[str, float] = {}
         self._jobs: Queue = Queue()
+        self.arrivals = ArrivalClock()
+        self._errors_reported = 0
+        self._last_error = ""
+        self._refused_update = ""  # the last update's refusal; cleared by the next swap
 
         reliable = detections_qos()
-        self.detections_pub = self.create_publisher(
-            Detection3DArray, self.config["detections_topic"], reliable
-        )
-        self.markers_pub = self.create_publisher(
-            MarkerArray, self.config["markers_topic"], reliable
-        )
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.detections_pub = self.create_publisher(Detection3DArray, DETECTIONS_TOPIC, reliable)
+        self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, reliable)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_subscription(
-            PointCloud2, self.config["input_topic"], self._on_cloud, cloud_qos(self.config["qos"])
+            PointCloud2, POINTS_TOPIC, self._on_cloud, cloud_qos(self.config["qos"])
         )
-        self.create_subscription(
-            ModelUpdate, self.config["update_topic"], self._on_update, model_update_qos()
-        )
+        self.create_subscription(ModelUpdate, UPDATE_TOPIC, self._on_update, model_update_qos())
         # Own group: a reload waits for the loader without holding up cloud callbacks.
         services = MutuallyExclusiveCallbackGroup()
         self.create_service(Trigger, "~/reload", self._on_reload, callback_group=services)
@@ -179,8 +202,8 @@ class InferenceNode(Node):
         self._loader.start()
         self.get_logger().info(
             f"ready: serving {self.holder.current()[1]} from {self.checkpoint_path}; "
-            f"{self.config['input_topic']} ({self.config['qos']}) -> "
-            f"{self.config['detections_topic']}"
+            f"{self.resolve_topic_name(POINTS_TOPIC)} ({self.config['qos']}) -> "
+            f"{self.resolve_topic_name(DETECTIONS_TOPIC)}"
         )
 
     def _checkpoint_path(self) -> Path:
@@ -208,6 +231,7 @@ class InferenceNode(Node):
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         received_at = time.monotonic()
+        self.arrivals.add(received_at)  # rejected clouds count too: the input is not stale
         # Count from the header first: a huge cloud is refused before its payload is touched.
         num_points = int(msg.height) * int(msg.width)
         if num_points > self.config["max_points"]:
@@ -254,7 +278,8 @@ class InferenceNode(Node):
 
     def _on_inference_error(self, exc: Exception) -> None:
         if not self.worker.stopping and self.context.ok():  # else: shutting down mid-frame
-            self.get_logger().error(f"inference failed: {type(exc).__name__}: {exc}")
+            self._last_error = f"{type(exc).__name__}: {exc}"
+            self.get_logger().error(f"inference failed: {self._last_error}")
 
     def _on_new_model(self, record: SwapRecord) -> None:
         self.get_logger().info(
@@ -293,6 +318,7 @@ class InferenceNode(Node):
         try:
             model, meta = self.holder.load_update(self._update_bytes(msg), msg.sha256 or None)
         except UpdateRefused as exc:
+            self._refused_update = f"{version!r} ({exc.reason})"
             self.get_logger().error(
                 f"refused model update {version!r} ({exc.reason}); still serving "
                 f"{self.holder.current()[1]}: {exc}"
@@ -300,6 +326,7 @@ class InferenceNode(Node):
             return
         validated_s = time.monotonic() - received_at
         record = self.holder.swap(model, version, meta, validated_s=validated_s)
+        self._refused_update = ""
         self.get_logger().info(
             f"swapped model {record.previous_version} -> {version} "
             f"(validated in {1e3 * validated_s:.0f} ms)"
@@ -377,19 +404,37 @@ class InferenceNode(Node):
         gaps = [r.gap_s for r in self.holder.swaps if r.gap_s is not None]
         values["swaps"] = str(counts["swaps"])
         values["swap_gaps_ms"] = ",".join(f"{1e3 * g:.1f}" for g in gaps)
+        rate = self.arrivals.rate_hz()
+        values["input_rate_hz"] = "" if rate is None else f"{rate:.2f}"
         return values
+
+    def _facts(self, values: dict[str, str]) -> InferenceFacts:
+        errors = self.worker.errors
+        new_errors, self._errors_reported = errors - self._errors_reported, errors
+        return InferenceFacts(
+            model_loaded=True,
+            active=True,
+            silence_s=self.arrivals.silence_s(),
+            rate_hz=self.arrivals.rate_hz(),
+            expected_rate_hz=float(self.get_parameter("expected_rate_hz").value),
+            latency_p95_ms=float(values["latency_p95_ms"]),
+            latency_budget_ms=float(self.get_parameter("latency_budget_ms").value),
+            new_inference_errors=new_errors,
+            last_error=self._last_error,
+            refused_update=self._refused_update,
+        )
 
     def _publish_diagnostics(self) -> None:
         values = self.diagnostic_values()
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK,
-            name=f"{self.get_name()}: detector",
-            message=f"serving {values['model_version']}",
-            hardware_id=self.get_fully_qualified_name(),
-            values=[KeyValue(key=k, value=v) for k, v in values.items()],
-        )
         self.diagnostics_pub.publish(
-            DiagnosticArray(header=Header(stamp=self.get_clock().now().to_msg()), status=[status])
+            diagnostic_array(
+                self.get_clock().now().to_msg(),
+                f"{self.get_name()}: detector",
+                self.get_fully_qualified_name(),
+                inference_findings(self._facts(values)),
+                f"serving {values['model_version']}",
+                values,
+            )
         )
 
 

@@ -3,12 +3,13 @@
 <package format="3">
   <name>dadt_interfaces</name>
   <version>0.1.0</version>
-  <description>Messages of dadt_ros: model updates published by the adaptation node.</description>
+  <description>Interfaces of dadt_ros: model updates published by the adaptation node, and its Adapt action.</description>
   <maintainer email="dadt-ros@example.com">dadt_ros developers</maintainer>
   <license>Apache-2.0</license>
   <buildtool_depend>ament_cmake</buildtool_depend>
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
   <depend>std_msgs</depend>
+  <depend>action_msgs</depend>
   <exec_depend>rosidl_default_runtime</exec_depend>
   <member_of_group>rosidl_interface_packages</member_of_group>
   <export>

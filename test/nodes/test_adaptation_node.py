@@ -129,8 +129,8 @@ def test_adaptation_cycle_publishes_an_update_that_the_detector_swaps_in(
     ros_domain, tmp_path, checkpoint, labelled_bag
 ):
     topics = {
-        "/dadt/model_update": ModelUpdate,
-        "/dadt/detections": Detection3DArray,
+        "/model_update": ModelUpdate,
+        "/detections": Detection3DArray,
         "/diagnostics": DiagnosticArray,
         STATUS: String,
     }
@@ -177,7 +177,7 @@ def test_adaptation_cycle_publishes_an_update_that_the_detector_swaps_in(
             sent.append(stamp)
             assert collector.wait_until(
                 lambda c, s=stamp: (
-                    s in {stamp_to_ns(m.msg.header.stamp) for m in c.messages("/dadt/detections")}
+                    s in {stamp_to_ns(m.msg.header.stamp) for m in c.messages("/detections")}
                 ),
                 20,
             ), f"no detections for cloud {stamp}"
@@ -204,7 +204,7 @@ def test_adaptation_cycle_publishes_an_update_that_the_detector_swaps_in(
             lambda c: int(diagnostics_of(c, "dadt_inference")["processed"]) >= len(sent), 5
         )
         inference = diagnostics_of(collector, "dadt_inference")
-        updates = collector.messages("/dadt/model_update")
+        updates = collector.messages("/model_update")
 
     acks = acknowledged(adaptation.output())
     assert len(acks) == 8 and status["buffer_size"] == 8

@@ -31,11 +31,11 @@ from dadt_ros.pointcloud import xyzi_to_cloud_fields  # noqa: E402
 from dadt_ros.train.synthetic import save_tiny_checkpoint, synthetic_frames, tiny_model_config  # noqa: E402
 
 TOPICS = {
-    "/dadt/detections": Detection3DArray,
-    "/dadt/markers": MarkerArray,
+    "/detections": Detection3DArray,
+    "/markers": MarkerArray,
     "/diagnostics": DiagnosticArray,
 }
-DETECTIONS = "/dadt/detections"
+DETECTIONS = "/detections"
 PARAMS_FILE = REPO_DIR / "config" / "inference_node.yaml"
 WARMUP_NS = 1_000_000_000
 START_NS = 1_800_000_000_000_000_000
@@ -68,7 +68,7 @@ def cloud(stamp_ns: int, points: np.ndarray = POINTS, frame_id: str = "lidar") -
 
 
 def stamps_of(collector: Collector, topic: str = DETECTIONS) -> list[int]:
-    if topic == DETECTIONS:
+    if not topic.endswith("markers"):
         return [stamp_to_ns(m.msg.header.stamp) for m in collector.messages(topic)]
     return [stamp_to_ns(m.msg.markers[0].header.stamp) for m in collector.messages(topic)]
 
@@ -79,10 +79,19 @@ class CloudSource:
     slow this machine is. With ``period_s=0`` the node is busy nearly all the time.
     """
 
-    def __init__(self, collector: Collector, period_s: float = PERIOD_S) -> None:
+    def __init__(
+        self,
+        collector: Collector,
+        period_s: float = PERIOD_S,
+        points: str = "/points",
+        detections: str = DETECTIONS,
+        start_ns: int = START_NS,
+    ) -> None:
         self.collector = collector
         self.period_s = period_s
-        self.publisher = collector.node.create_publisher(PointCloud2, "/points", 10)
+        self.publisher = collector.node.create_publisher(PointCloud2, points, 10)
+        self.detections = detections
+        self.start_ns = start_ns
         self.sent: list[int] = []
         self.retries = 0
 
@@ -95,14 +104,16 @@ class CloudSource:
         while time.monotonic() < deadline:
             self.retries += 1
             self.publisher.publish(cloud(WARMUP_NS + self.retries))
-            if self.collector.wait_until(lambda c: len(c.messages(DETECTIONS)) > 0, 3.0):
+            if self.collector.wait_until(lambda c: len(c.messages(self.detections)) > 0, 3.0):
                 return
         raise AssertionError("no detections within the warm-up")
 
     def publish(self, msg: PointCloud2) -> int:
         if self.sent:
             last = self.sent[-1]
-            assert self.collector.wait_until(lambda c: last in stamps_of(c), 10.0), (
+            assert self.collector.wait_until(
+                lambda c: last in stamps_of(c, self.detections), 10.0
+            ), (
                 f"no detections for cloud {last}"
             )
         stamp = stamp_to_ns(msg.header.stamp)
@@ -112,14 +123,14 @@ class CloudSource:
         return stamp
 
     def stream(self, count: int) -> list[int]:
-        start = START_NS + len(self.sent) * 100_000_000
+        start = self.start_ns + len(self.sent) * 100_000_000
         return [self.publish(cloud(start + i * 100_000_000)) for i in range(count)]
 
     def wait_all(self, timeout: float = 10.0) -> list[int]:
         """Detection stamps of the streamed clouds once each has one (or after ``timeout``)."""
         wanted = set(self.sent)
-        self.collector.wait_until(lambda c: wanted <= set(stamps_of(c)), timeout)
-        return [s for s in stamps_of(self.collector) if s >= START_NS]
+        self.collector.wait_until(lambda c: wanted <= set(stamps_of(c, self.detections)), timeout)
+        return [s for s in stamps_of(self.collector, self.detections) if s >= self.start_ns]
 
 
 def diagnostics(collector: Collector) -> dict[str, str]:
@@ -144,8 +155,10 @@ def update_msg(data: bytes, version: str, sha256: str | None = None) -> ModelUpd
     return msg
 
 
-def call(collector: Collector, service: str, timeout: float = 15.0) -> Trigger.Response:
-    client = collector.node.create_client(Trigger, f"/dadt_inference/{service}")
+def call(
+    collector: Collector, service: str, timeout: float = 15.0, node: str = "/dadt_inference"
+) -> Trigger.Response:
+    client = collector.node.create_client(Trigger, f"{node}/{service}")
     assert client.wait_for_service(timeout_sec=timeout), f"no service {service}"
     future = client.call_async(Trigger.Request())
     deadline = time.monotonic() + scaled(timeout)
@@ -175,7 +188,7 @@ def test_every_cloud_gets_detections_with_its_stamp_and_markers(ros_domain, chec
             sent = source.stream(8)
             assert source.wait_all() == sent
             assert collector.wait_until(
-                lambda c: set(sent) <= set(stamps_of(c, "/dadt/markers")), 5
+                lambda c: set(sent) <= set(stamps_of(c, "/markers")), 5
             )
             values = wait_diagnostics(collector, lambda v: int(v.get("processed", 0)) >= 9)
     for received in collector.messages(DETECTIONS):
@@ -191,7 +204,7 @@ def test_every_cloud_gets_detections_with_its_stamp_and_markers(ros_domain, chec
             hypothesis = det.results[0].hypothesis
             assert hypothesis.class_id in ("Car", "Pedestrian", "Cyclist")
             assert 0.0 <= hypothesis.score <= 1.0
-    markers = collector.messages("/dadt/markers")[-1].msg.markers
+    markers = collector.messages("/markers")[-1].msg.markers
     assert markers[0].action == Marker.DELETEALL and len(markers) == 1 + 3 * len(msg.detections)
     assert values["model_version"] == "v1" and int(values["skipped"]) <= source.retries
     assert float(values["latency_p95_ms"]) >= float(values["latency_p50_ms"]) > 0
@@ -201,7 +214,7 @@ def test_hot_swap_mid_stream_loses_no_frame(ros_domain, tmp_path, checkpoint_v1)
     update = tiny_checkpoint(tmp_path / "v2.pt", seed=2, version="v2").read_bytes()
     with collecting(TOPICS) as collector:
         updates = collector.node.create_publisher(
-            ModelUpdate, "/dadt/model_update", model_update_qos()
+            ModelUpdate, "/model_update", model_update_qos()
         )
         with ros_process(node_argv(checkpoint_v1), ready="ready: serving v1") as node:
             # Back to back: whenever the swap lands, a frame is running or waiting.
@@ -278,7 +291,7 @@ def test_bad_updates_are_refused_and_the_model_keeps_serving(ros_domain, tmp_pat
     }
     with collecting(TOPICS) as collector:
         updates = collector.node.create_publisher(
-            ModelUpdate, "/dadt/model_update", model_update_qos()
+            ModelUpdate, "/model_update", model_update_qos()
         )
         with ros_process(node_argv(checkpoint_v1), ready="ready: serving v1") as node:
             source = CloudSource(collector)
@@ -355,7 +368,7 @@ def test_services_reload_and_rollback_then_sigterm_exits_0(ros_domain, tmp_path,
     update = tiny_checkpoint(tmp_path / "v2.pt", seed=2, version="v2").read_bytes()
     with collecting(TOPICS) as collector:
         updates = collector.node.create_publisher(
-            ModelUpdate, "/dadt/model_update", model_update_qos()
+            ModelUpdate, "/model_update", model_update_qos()
         )
         with ros_process(
             node_argv(checkpoint_v1), ready="ready: serving v1", stop_signal=signal.SIGTERM
@@ -406,3 +419,83 @@ def test_bad_parameters_exit_1_with_a_clear_error(ros_domain, checkpoint_v1, tmp
     with ros_process(node_argv(tmp_path / "missing.pt"), expect_code=1) as node:
         assert node.wait(20) == 1
     assert "missing.pt" in node.output()
+
+
+def test_two_namespaced_nodes_share_a_graph_each_answering_its_own_clouds(
+    ros_domain, checkpoint_v1
+):
+    """__ns puts every relative name (topics, services) under the namespace; -r moves one."""
+    topics = {
+        "/robot1/detections": Detection3DArray,
+        "/robot2/detections": Detection3DArray,
+        DETECTIONS: Detection3DArray,
+    }
+    robot1 = [*node_argv(checkpoint_v1), "-r", "__ns:=/robot1"]
+    robot2 = [*node_argv(checkpoint_v1), "-r", "__ns:=/robot2", "-r", "points:=front/points"]
+    with collecting(topics) as collector:
+        with (
+            ros_process(robot1, ready="ready: serving v1") as first,
+            ros_process(robot2, ready="ready: serving v1") as second,
+        ):
+            one = CloudSource(collector, points="/robot1/points", detections="/robot1/detections")
+            two = CloudSource(
+                collector,
+                points="/robot2/front/points",
+                detections="/robot2/detections",
+                start_ns=START_NS + 50_000_000,  # stamps neither source shares
+            )
+            one.warm_up()
+            two.warm_up()
+            for _ in range(4):
+                one.stream(1)
+                two.stream(1)
+            assert one.wait_all() == one.sent and two.wait_all() == two.sent
+            assert call(collector, "reload", node="/robot2/dadt_inference").success
+    assert "/robot1/points (reliable) -> /robot1/detections" in first.output()
+    assert "/robot2/front/points (reliable) -> /robot2/detections" in second.output()
+    mine = {s for s in stamps_of(collector, "/robot1/detections") if s >= START_NS}
+    theirs = {s for s in stamps_of(collector, "/robot2/detections") if s >= START_NS}
+    assert mine == set(one.sent) and theirs == set(two.sent) and not mine & theirs
+    assert collector.messages(DETECTIONS) == []  # nothing left on the global name
+
+
+def last_status(collector: Collector):
+    messages = collector.messages("/diagnostics")
+    return messages[-1].msg.status[0] if messages else None
+
+
+def wait_status(collector: Collector, predicate, timeout: float = 8.0):
+    """The newest detector status once ``predicate(status)`` holds for it."""
+    collector.wait_until(lambda c: (s := last_status(c)) is not None and predicate(s), timeout)
+    status = last_status(collector)
+    assert status is not None and predicate(status), f"diagnostics never matched: {status}"
+    return status
+
+
+def test_diagnostics_warn_on_stale_input_low_rate_latency_and_refused_updates(
+    ros_domain, checkpoint_v1
+):
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    params = ("expected_rate_hz:=50.0", "latency_budget_ms:=0.001")
+    with collecting(TOPICS) as collector:
+        updates = collector.node.create_publisher(ModelUpdate, "/model_update", model_update_qos())
+        with ros_process(node_argv(checkpoint_v1, *params), ready="ready: serving v1") as node:
+            status = wait_status(collector, lambda s: "no cloud for" in s.message)
+            assert status.level == DiagnosticStatus.WARN
+            assert status.name == "dadt_inference: detector"
+            assert status.hardware_id == "/dadt_inference"
+            keys = {kv.key for kv in status.values}
+            assert {"model_version", "latency_p95_ms", "swaps", "updates_refused"} <= keys
+            source = CloudSource(collector, period_s=0.05)
+            source.warm_up()
+            source.stream(3)
+            status = wait_status(collector, lambda s: "p95 latency" in s.message)
+            assert status.level == DiagnosticStatus.WARN
+            # 5 clouds in a 5 s window (or fewer): under 50 Hz.
+            status = wait_status(collector, lambda s: "below expected_rate_hz 50" in s.message)
+            updates.publish(update_msg(b"not a checkpoint", "bad-bytes"))
+            node.wait_for_line(r"refused model update 'bad-bytes'", 10)
+            status = wait_status(collector, lambda s: "refused model update" in s.message)
+            assert "'bad-bytes' (unreadable)" in status.message
+            assert status.level == DiagnosticStatus.WARN
