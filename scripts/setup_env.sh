@@ -64,7 +64,7 @@ if [ "$(cat "$venv/.interfaces-stamp" 2>/dev/null)" != "$iface_hash" ]; then
   export PATH="$venv/bin:$PATH"
   export CMAKE_PREFIX_PATH="$prefix${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
   export AMENT_PREFIX_PATH="$prefix${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
-  for pkg in vision_msgs dadt_interfaces; do
+  for pkg in vision_msgs dadt_interfaces tf2_msgs; do
     build="$root/build/interfaces/$pkg"
     mkdir -p "$build"
     cmake -S "interfaces/$pkg" -B "$build" -DCMAKE_INSTALL_PREFIX="$prefix" \

@@ -27,14 +27,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
 from dadt_interfaces.msg import ModelUpdate
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header, String
@@ -44,7 +42,12 @@ from vision_msgs.msg import Detection3DArray
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.ros_types import msg_to_boxes
 from dadt_ros.nodes.diagnostics import DIAGNOSTICS_TOPIC, adaptation_findings, diagnostic_array
-from dadt_ros.nodes.lifecycle import parameter_descriptor
+from dadt_ros.nodes.lifecycle import (
+    declare_autostart,
+    parameter_descriptor,
+    run_managed,
+    transition,
+)
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
 from dadt_ros.nodes.ros_cloud import stamp_to_ns
 from dadt_ros.paths import cache_dir
@@ -192,15 +195,56 @@ def _status_qos() -> QoSProfile:
     )
 
 
-class AdaptationNode(Node):
-    """See the module docstring. :meth:`close` stops a running worker; call it before
-    destroying the node."""
+class AdaptationNode(LifecycleNode):
+    """See the module docstring. A managed node: ``configure`` checks the parameters and opens
+    the buffer and the base model, ``activate`` subscribes and republishes the current update,
+    ``deactivate`` unsubscribes (a run in progress goes on), ``cleanup`` and ``shutdown`` stop a
+    running worker. :meth:`close` does what ``shutdown`` does; call it before destroying."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         for name, (default, descriptor) in PARAMETERS.items():
             self.declare_parameter(name, default, descriptor)
+        declare_autostart(self)
         self.config = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.manager: AdaptationManager | None = None
+        self.transition_error = ""  # why the last transition failed, for autostart to report
+        self._lock = threading.Lock()
+        self.rejected_labels: Counter[str] = Counter()
+        self.rejected_clouds: Counter[str] = Counter()
+        self.duplicates = 0
+        self.acknowledged = 0
+        self.updates_published = 0
+        self._warned_at: dict[str, float] = {}
+        self._closing = False
+        self._active_subscriptions: list[Any] = []
+        self._configured_services: list[Any] = []
+        self.update_pub: Any = None
+        self.status_pub = self.create_publisher(String, "~/status", _status_qos())
+        # Diagnostics run in every state: an unconfigured node reports that it has no model.
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.create_timer(STATUS_PERIOD_S, self.publish_status)
+
+    def _checkpoint_path(self) -> Path:
+        from dadt_ros.models.pretrained import default_checkpoint_path
+
+        named = str(self.config["checkpoint"])
+        return Path(named).expanduser() if named else default_checkpoint_path()
+
+    # --------------------------------------------------------------------- lifecycle
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self._configure()
+        except (AdaptationConfigError, AdaptationError, OSError, ValueError) as exc:
+            self.transition_error = str(exc)
+            self.get_logger().error(f"configure failed: {exc}")
+            self._release()
+            return transition(False)
+        self.transition_error = ""
+        return super().on_configure(state)
+
+    def _configure(self) -> None:
         for name, choices in (("qos", CLOUD_QOS_NAMES), ("intensity_mode", INTENSITY_MODES)):
             if self.config[name] not in choices:
                 raise AdaptationConfigError(
@@ -212,6 +256,7 @@ class AdaptationNode(Node):
         buffer_dir = Path(self.config["buffer_dir"] or cache_dir() / "adaptation" / "buffer")
         self.buffer = AdaptationBuffer(buffer_dir.expanduser(), self.config["buffer_capacity"])
         self._buffered_stamps = set(self.buffer.stamps())
+        self._closing = False
         self.manager = AdaptationManager(
             self.buffer, self._checkpoint_path(), settings, on_finished=self._on_run_finished
         )
@@ -219,61 +264,89 @@ class AdaptationNode(Node):
             tolerance_ns=int(self.config["stamp_tolerance_ms"] * 1e6),
             timeout_ns=int(self.config["match_timeout_s"] * 1e9),
         )
-        self._lock = threading.Lock()
-        self.rejected_labels: Counter[str] = Counter()
-        self.rejected_clouds: Counter[str] = Counter()
-        self.duplicates = 0
-        self.acknowledged = 0
-        self.updates_published = 0
-        self._warned_at: dict[str, float] = {}
-        self._closing = False
+        self.update_pub = self.create_lifecycle_publisher(
+            ModelUpdate, UPDATE_TOPIC, model_update_qos()
+        )
+        self._configured_services = [self.create_service(Trigger, "~/adapt", self._on_adapt)]
+        for note in self.manager.notes:
+            self.get_logger().warning(note)
+        self.get_logger().info(
+            f"configured: {len(self.buffer)} frame(s) buffered in {self.buffer.directory}"
+        )
 
-        self.update_pub = self.create_publisher(ModelUpdate, UPDATE_TOPIC, model_update_qos())
-        self.status_pub = self.create_publisher(String, "~/status", _status_qos())
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        assert self.manager is not None  # the state machine activates configured nodes only
         # One group for the data: frames are stored one at a time, in arrival order, while the
         # status timer and the service run on the executor's other thread.
         data = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(
-            PointCloud2,
-            POINTS_TOPIC,
-            self._on_cloud,
-            cloud_qos(self.config["qos"]),
-            callback_group=data,
-        )
-        self.create_subscription(
-            Detection3DArray,
-            LABELS_TOPIC,
-            self._on_labels,
-            detections_qos(),
-            callback_group=data,
-        )
-        self.create_service(Trigger, "~/adapt", self._on_adapt)
-        self.create_timer(STATUS_PERIOD_S, self.publish_status)
-
-        log = self.get_logger()
-        for note in self.manager.notes:
-            log.warning(note)
+        self._active_subscriptions = [
+            self.create_subscription(
+                PointCloud2,
+                POINTS_TOPIC,
+                self._on_cloud,
+                cloud_qos(self.config["qos"]),
+                callback_group=data,
+            ),
+            self.create_subscription(
+                Detection3DArray,
+                LABELS_TOPIC,
+                self._on_labels,
+                detections_qos(),
+                callback_group=data,
+            ),
+        ]
+        result = super().on_activate(state)  # enables the update publisher
         published = self.manager.published()
         if published is not None:
             self._publish_update(published)  # for late joiners of this run of the node
         base, version = self.manager.current()
-        log.info(
+        settings = self.manager.config
+        self.get_logger().info(
             f"ready: {len(self.buffer)} frame(s) buffered in {self.buffer.directory}; "
             f"model {version or 'base'} ({base}); a run every {self.config['train_every_n']} "
             f"frame(s), {settings.method}, {settings.steps} steps"
         )
+        return result
 
-    def _checkpoint_path(self) -> Path:
-        from dadt_ros.models.pretrained import default_checkpoint_path
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._unsubscribe()
+        self.get_logger().info("deactivated: no longer subscribed")
+        return super().on_deactivate(state)
 
-        named = str(self.config["checkpoint"])
-        return Path(named).expanduser() if named else default_checkpoint_path()
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        self.get_logger().info("cleaned up")
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.close()
+        return super().on_shutdown(state)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.close()
+        return super().on_error(state)
+
+    def _unsubscribe(self) -> None:
+        for subscription in self._active_subscriptions:
+            self.destroy_subscription(subscription)
+        self._active_subscriptions = []
+
+    def _release(self) -> None:
+        """Stop a running worker (the run counts as interrupted) and drop what configure made."""
+        self._closing = True
+        if self.manager is not None:
+            self.manager.close()
+        self.manager = None
+        if self.update_pub is not None:
+            self.destroy_lifecycle_publisher(self.update_pub)
+        for service in self._configured_services:
+            self.destroy_service(service)
+        self.update_pub, self._configured_services = None, []
 
     def close(self) -> None:
-        """Stop a running worker (the run counts as interrupted)."""
-        self._closing = True
-        self.manager.close()
+        """Unsubscribe, stop a running worker and release everything."""
+        self._unsubscribe()
+        self._release()
 
     # --------------------------------------------------------------------- frames
 
@@ -456,6 +529,18 @@ class AdaptationNode(Node):
         return out
 
     def publish_status(self) -> None:
+        if self.manager is None:  # unconfigured: no buffer, no base model
+            self.diagnostics_pub.publish(
+                diagnostic_array(
+                    self.get_clock().now().to_msg(),
+                    f"{self.get_name()}: adaptation",
+                    self.get_fully_qualified_name(),
+                    adaptation_findings(False, None),
+                    "unconfigured",
+                    {"state": "unconfigured", "model_version": ""},
+                )
+            )
+            return
         status = self.status()
         self.status_pub.publish(String(data=json.dumps(status)))
         runs = status["runs"]
@@ -497,25 +582,7 @@ class AdaptationNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = AdaptationNode()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # SIGINT / SIGTERM: rclpy has shut the context down; a normal stop
-    except (AdaptationConfigError, AdaptationError, ParameterException, OSError) as exc:
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_managed(AdaptationNode, NODE_NAME, args, (AdaptationConfigError, ParameterException))
 
 
 if __name__ == "__main__":

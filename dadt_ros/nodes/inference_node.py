@@ -26,15 +26,13 @@ from typing import Any
 from urllib.parse import unquote, urlparse
 
 import numpy as np
-import rclpy
 import torch
 from dadt_interfaces.msg import ModelUpdate
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
@@ -51,7 +49,12 @@ from dadt_ros.nodes.diagnostics import (
     diagnostic_array,
     inference_findings,
 )
-from dadt_ros.nodes.lifecycle import parameter_descriptor
+from dadt_ros.nodes.lifecycle import (
+    declare_autostart,
+    parameter_descriptor,
+    run_managed,
+    transition,
+)
 from dadt_ros.nodes.markers import detections_to_markers
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
 from dadt_ros.nodes.ros_cloud import detections_to_ros, stamp_to_ns
@@ -146,23 +149,23 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
 }
 
 
-class InferenceNode(Node):
-    """See the module docstring. :meth:`close` stops the threads; call it before destroying."""
+class InferenceNode(LifecycleNode):
+    """See the module docstring. A managed node: ``configure`` checks the parameters and loads
+    the model, ``activate`` subscribes (publishers send only while active), ``deactivate``
+    unsubscribes, ``cleanup`` and ``shutdown`` stop the threads and drop the model.
+    :meth:`close` does what ``shutdown`` does; call it before destroying the node."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         for name, (default, descriptor) in PARAMETERS.items():
             self.declare_parameter(name, default, descriptor)
+        declare_autostart(self)
         self.config = {name: self.get_parameter(name).value for name in PARAMETERS}
-        for name, choices in (("qos", CLOUD_QOS_NAMES), ("intensity_mode", INTENSITY_MODES)):
-            if self.config[name] not in choices:
-                raise InferenceConfigError(
-                    f"parameter {name} is {self.config[name]!r}; choose one of {', '.join(choices)}"
-                )
-        torch.set_num_threads(int(self.config["torch_threads"]))
-
         self.checkpoint_path = self._checkpoint_path()
-        self.holder = ModelHolder.from_checkpoint(self.checkpoint_path)
+        self.holder: ModelHolder | None = None
+        self.worker: InferenceWorker | None = None
+        self._loader: threading.Thread | None = None
+        self.transition_error = ""  # why the last transition failed, for autostart to report
         self.latency = LatencyStats()
         self.slot = LatestSlot()
         self.dropped_points = 0
@@ -171,24 +174,57 @@ class InferenceNode(Node):
         self._warned_at: dict[str, float] = {}
         self._jobs: Queue = Queue()
         self.arrivals = ArrivalClock()
+        self._active = False
         self._errors_reported = 0
         self._last_error = ""
         self._refused_update = ""  # the last update's refusal; cleared by the next swap
-
-        reliable = detections_qos()
-        self.detections_pub = self.create_publisher(Detection3DArray, DETECTIONS_TOPIC, reliable)
-        self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, reliable)
+        self._active_subscriptions: list[Any] = []
+        self._configured_publishers: list[Any] = []
+        self._configured_services: list[Any] = []
+        # Diagnostics run in every state: an unconfigured node reports that it has no model.
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
-        self.create_subscription(
-            PointCloud2, POINTS_TOPIC, self._on_cloud, cloud_qos(self.config["qos"])
-        )
-        self.create_subscription(ModelUpdate, UPDATE_TOPIC, self._on_update, model_update_qos())
-        # Own group: a reload waits for the loader without holding up cloud callbacks.
-        services = MutuallyExclusiveCallbackGroup()
-        self.create_service(Trigger, "~/reload", self._on_reload, callback_group=services)
-        self.create_service(Trigger, "~/rollback", self._on_rollback, callback_group=services)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
+    def _checkpoint_path(self) -> Path:
+        from dadt_ros.models.pretrained import default_checkpoint_path
+
+        named = str(self.config["checkpoint"])
+        return Path(named).expanduser() if named else default_checkpoint_path()
+
+    # --------------------------------------------------------------------- lifecycle
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self._configure()
+        except (InferenceConfigError, CheckpointError, OSError) as exc:
+            self.transition_error = str(exc)
+            self.get_logger().error(f"configure failed: {exc}")
+            self._release()
+            return transition(False)
+        self.transition_error = ""
+        return super().on_configure(state)
+
+    def _configure(self) -> None:
+        for name, choices in (("qos", CLOUD_QOS_NAMES), ("intensity_mode", INTENSITY_MODES)):
+            if self.config[name] not in choices:
+                raise InferenceConfigError(
+                    f"parameter {name} is {self.config[name]!r}; choose one of {', '.join(choices)}"
+                )
+        torch.set_num_threads(int(self.config["torch_threads"]))
+        self.holder = ModelHolder.from_checkpoint(self.checkpoint_path)
+        reliable = detections_qos()
+        self.detections_pub = self.create_lifecycle_publisher(
+            Detection3DArray, DETECTIONS_TOPIC, reliable
+        )
+        self.markers_pub = self.create_lifecycle_publisher(MarkerArray, MARKERS_TOPIC, reliable)
+        self._configured_publishers = [self.detections_pub, self.markers_pub]
+        # Own group: a reload waits for the loader without holding up cloud callbacks.
+        services = MutuallyExclusiveCallbackGroup()
+        self._configured_services = [
+            self.create_service(Trigger, "~/reload", self._on_reload, callback_group=services),
+            self.create_service(Trigger, "~/rollback", self._on_rollback, callback_group=services),
+        ]
+        self.slot = LatestSlot()
         self.worker = InferenceWorker(
             self.holder,
             self.slot,
@@ -197,26 +233,74 @@ class InferenceNode(Node):
             on_error=self._on_inference_error,
             on_new_model=self._on_new_model,
         )
+        self._jobs = Queue()
         self._loader = threading.Thread(target=self._load, name="model-loader", daemon=True)
         self.worker.start()
         self._loader.start()
+        self.get_logger().info(f"configured: {self.holder.current()[1]} from {self.checkpoint_path}")
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        assert self.holder is not None  # the state machine activates configured nodes only
+        self._active_subscriptions = [
+            self.create_subscription(
+                PointCloud2, POINTS_TOPIC, self._on_cloud, cloud_qos(self.config["qos"])
+            ),
+            self.create_subscription(ModelUpdate, UPDATE_TOPIC, self._on_update, model_update_qos()),
+        ]
+        self.arrivals.restart()
+        self._active = True
+        result = super().on_activate(state)
         self.get_logger().info(
             f"ready: serving {self.holder.current()[1]} from {self.checkpoint_path}; "
             f"{self.resolve_topic_name(POINTS_TOPIC)} ({self.config['qos']}) -> "
             f"{self.resolve_topic_name(DETECTIONS_TOPIC)}"
         )
+        return result
 
-    def _checkpoint_path(self) -> Path:
-        from dadt_ros.models.pretrained import default_checkpoint_path
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._unsubscribe()
+        self.get_logger().info("deactivated: no longer subscribed")
+        return super().on_deactivate(state)
 
-        named = str(self.config["checkpoint"])
-        return Path(named).expanduser() if named else default_checkpoint_path()
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        self.get_logger().info("cleaned up: model unloaded")
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.close()
+        return super().on_shutdown(state)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.close()  # back to unconfigured with nothing running
+        return super().on_error(state)
+
+    def _unsubscribe(self) -> None:
+        self._active = False
+        for subscription in self._active_subscriptions:
+            self.destroy_subscription(subscription)
+        self._active_subscriptions = []
+
+    def _release(self) -> None:
+        """Stop the worker and loader threads (waits for a frame in progress) and drop the
+        model, publishers and services; whatever configure made so far."""
+        if self.worker is not None:
+            self.worker.stop()
+        if self._loader is not None:
+            self._jobs.put(None)
+            self._loader.join(10.0)
+        self.worker = self._loader = None
+        for publisher in self._configured_publishers:
+            self.destroy_lifecycle_publisher(publisher)
+        for service in self._configured_services:
+            self.destroy_service(service)
+        self._configured_publishers, self._configured_services = [], []
+        self.holder = None
 
     def close(self) -> None:
-        """Stop the worker and loader threads (waits for a frame in progress)."""
-        self.worker.stop()
-        self._jobs.put(None)
-        self._loader.join(10.0)
+        """Unsubscribe and release everything (the node may then be destroyed)."""
+        self._unsubscribe()
+        self._release()
 
     # --------------------------------------------------------------------- clouds
 
@@ -380,20 +464,24 @@ class InferenceNode(Node):
     # --------------------------------------------------------------------- diagnostics
 
     def diagnostic_values(self) -> dict[str, str]:
-        """Everything :meth:`_publish_diagnostics` reports, as strings."""
+        """Everything :meth:`_publish_diagnostics` reports, as strings ("model_version" is ""
+        while no model is loaded)."""
+        holder, worker = self.holder, self.worker  # a transition may clear them meanwhile
+        if holder is None or worker is None:
+            return {"model_version": "", "lifecycle_active": "false"}
         latency = self.latency.percentiles_ms()
-        counts = self.holder.counts()
+        counts = holder.counts()
         with self._counts_lock:
             rejected = dict(self.rejected)
             values = {
-                "model_version": self.holder.current()[1],
+                "model_version": holder.current()[1],
                 "latency_p50_ms": f"{latency['p50_ms']:.2f}",
                 "latency_p95_ms": f"{latency['p95_ms']:.2f}",
-                "processed": str(self.worker.processed),
+                "processed": str(worker.processed),
                 "skipped": str(self.slot.skipped),
                 "rejected": str(sum(rejected.values())),
                 "dropped_points": str(self.dropped_points),
-                "inference_errors": str(self.worker.errors),
+                "inference_errors": str(worker.errors),
             }
         values.update({f"rejected/{reason}": str(n) for reason, n in sorted(rejected.items())})
         values["updates_accepted"] = str(counts["accepted"])
@@ -401,23 +489,24 @@ class InferenceNode(Node):
         values.update(
             {f"updates_refused/{reason}": str(n) for reason, n in sorted(counts["refused"].items())}
         )
-        gaps = [r.gap_s for r in self.holder.swaps if r.gap_s is not None]
+        gaps = [r.gap_s for r in holder.swaps if r.gap_s is not None]
         values["swaps"] = str(counts["swaps"])
         values["swap_gaps_ms"] = ",".join(f"{1e3 * g:.1f}" for g in gaps)
         rate = self.arrivals.rate_hz()
         values["input_rate_hz"] = "" if rate is None else f"{rate:.2f}"
+        values["lifecycle_active"] = str(self._active).lower()
         return values
 
     def _facts(self, values: dict[str, str]) -> InferenceFacts:
-        errors = self.worker.errors
-        new_errors, self._errors_reported = errors - self._errors_reported, errors
+        errors = int(values.get("inference_errors", self._errors_reported))
+        new_errors, self._errors_reported = max(0, errors - self._errors_reported), errors
         return InferenceFacts(
-            model_loaded=True,
-            active=True,
+            model_loaded=bool(values["model_version"]),
+            active=self._active,
             silence_s=self.arrivals.silence_s(),
             rate_hz=self.arrivals.rate_hz(),
             expected_rate_hz=float(self.get_parameter("expected_rate_hz").value),
-            latency_p95_ms=float(values["latency_p95_ms"]),
+            latency_p95_ms=float(values.get("latency_p95_ms", 0.0)),
             latency_budget_ms=float(self.get_parameter("latency_budget_ms").value),
             new_inference_errors=new_errors,
             last_error=self._last_error,
@@ -432,32 +521,14 @@ class InferenceNode(Node):
                 f"{self.get_name()}: detector",
                 self.get_fully_qualified_name(),
                 inference_findings(self._facts(values)),
-                f"serving {values['model_version']}",
+                f"serving {values['model_version']}" if self._active else "inactive",
                 values,
             )
         )
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = InferenceNode()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # SIGINT / SIGTERM: rclpy has shut the context down; a normal stop
-    except (InferenceConfigError, ParameterException, CheckpointError, OSError) as exc:
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_managed(InferenceNode, NODE_NAME, args, (InferenceConfigError, ParameterException))
 
 
 if __name__ == "__main__":

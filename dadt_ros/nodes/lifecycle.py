@@ -1,16 +1,22 @@
 """Process plumbing shared by the nodes and commands that own their ROS context: signals turned into
-a stop event, and a node in a context of its own."""
+a stop event, a node in a context of its own, parameter descriptors, and the start of the managed
+(``rclpy.lifecycle``) nodes: ``autostart`` walks them to active, else they wait unconfigured for
+a lifecycle manager."""
 
 from __future__ import annotations
 
 import signal
+import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import Protocol
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -68,3 +74,79 @@ def parameter_descriptor(
     if choices is not None:
         descriptor.additional_constraints = f"one of: {', '.join(choices)}"
     return descriptor
+
+
+AUTOSTART = "autostart"
+
+
+def declare_autostart(node: Node) -> bool:
+    """Declare ``autostart`` (read-only, default true) and return it."""
+    descriptor = parameter_descriptor(
+        "Configure and activate at start (plain ros2 run); false: wait unconfigured for a "
+        "lifecycle manager"
+    )
+    return bool(node.declare_parameter(AUTOSTART, True, descriptor).value)
+
+
+class ManagedNode(Protocol):
+    """What :func:`run_managed` needs of a node: a lifecycle node that says why its last
+    transition failed and stops its threads on :meth:`close`."""
+
+    transition_error: str
+
+    def trigger_configure(self) -> TransitionCallbackReturn: ...
+    def trigger_activate(self) -> TransitionCallbackReturn: ...
+    def get_parameter(self, name: str) -> rclpy.parameter.Parameter: ...
+    def close(self) -> None: ...
+    def destroy_node(self) -> None: ...
+
+
+def autostart(node: ManagedNode) -> str | None:
+    """configure, then activate; why the first that fails failed (None when both succeed)."""
+    for name, trigger in (("configure", node.trigger_configure), ("activate", node.trigger_activate)):
+        if trigger() != TransitionCallbackReturn.SUCCESS:
+            return node.transition_error or f"{name} failed"
+    return None
+
+
+def transition(ok: bool) -> TransitionCallbackReturn:
+    return TransitionCallbackReturn.SUCCESS if ok else TransitionCallbackReturn.FAILURE
+
+
+def run_managed(
+    make_node: Callable[[], ManagedNode],
+    name: str,
+    args: list[str] | None,
+    errors: tuple[type[BaseException], ...],
+) -> int:
+    """A node's ``main``: create it, autostart it where asked (exit 1 with the reason when that
+    fails), spin until SIGINT/SIGTERM, and stop it cleanly. ``errors`` exit 1 with a message."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        if node.get_parameter(AUTOSTART).value:
+            problem = autostart(node)
+        else:
+            problem = None
+            node.get_logger().info("autostart is false: waiting unconfigured (lifecycle services)")
+        if problem is not None:
+            print(f"{name}: error: {problem}", file=sys.stderr)
+            code = 1
+        else:
+            executor = MultiThreadedExecutor(num_threads=2)
+            executor.add_node(node)
+            executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # SIGINT / SIGTERM: rclpy has shut the context down; a normal stop
+    except errors as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+

@@ -274,3 +274,19 @@ def collecting(
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def call_service(node: Any, srv_type: type, name: str, request: Any, timeout: float = 15.0) -> Any:
+    """The response of ``name`` to ``request``, called from ``node`` (a :func:`collecting`
+    node, spun in its thread); AssertionError when the service is absent or does not answer."""
+    client = node.create_client(srv_type, name)
+    try:
+        assert client.wait_for_service(timeout_sec=scaled(timeout)), f"no service {name}"
+        future = client.call_async(request)
+        deadline = time.monotonic() + scaled(timeout)
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert future.done(), f"{name} did not answer within {timeout} s"
+        return future.result()
+    finally:
+        node.destroy_client(client)
