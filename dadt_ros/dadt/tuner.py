@@ -252,6 +252,10 @@ class _FinetuneTrainer(Trainer):
         return self.ema if self.ema is not None else self.model
 
 
+#: One JSON line per validation of a run, written as it happens (the adaptation node's feedback).
+VALIDATIONS_FILE = "validations.jsonl"
+
+
 def finetune(
     init: str | Path | tuple[Detector, CheckpointMeta],
     frames: Sequence[LabelledFrame],
@@ -334,6 +338,8 @@ def finetune(
         candidate = trainer.evaluated_model()
         score = validation_score(candidate, val_frames, config.metric) if val_frames else 0.0
         history.append({"epoch": epoch, "step": trainer.step, "val_score": score, **summary})
+        with (out_dir / VALIDATIONS_FILE).open("a", encoding="utf-8") as file:  # progress
+            file.write(json.dumps({"step": trainer.step, "val_score": score}) + "\n")
         if score > best["score"]:
             best.update(score=score, step=trainer.step)
             save_checkpoint(

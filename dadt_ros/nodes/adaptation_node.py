@@ -41,6 +41,7 @@ from vision_msgs.msg import Detection3DArray
 
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.ros_types import msg_to_boxes
+from dadt_ros.nodes.adapt_action import AdaptActionServer
 from dadt_ros.nodes.diagnostics import DIAGNOSTICS_TOPIC, adaptation_findings, diagnostic_array
 from dadt_ros.nodes.lifecycle import (
     declare_autostart,
@@ -220,6 +221,7 @@ class AdaptationNode(LifecycleNode):
         self._active_subscriptions: list[Any] = []
         self._configured_services: list[Any] = []
         self.update_pub: Any = None
+        self.action: AdaptActionServer | None = None
         self.status_pub = self.create_publisher(String, "~/status", _status_qos())
         # Diagnostics run in every state: an unconfigured node reports that it has no model.
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
@@ -268,6 +270,15 @@ class AdaptationNode(LifecycleNode):
             ModelUpdate, UPDATE_TOPIC, model_update_qos()
         )
         self._configured_services = [self.create_service(Trigger, "~/adapt", self._on_adapt)]
+        manager = self.manager
+        self.action = AdaptActionServer(
+            self,
+            start=lambda trigger: self._start(trigger)[0],
+            status=manager.status,
+            cancel=manager.cancel,
+            running=lambda: manager.running,
+            steps=settings.steps,
+        )
         for note in self.manager.notes:
             self.get_logger().warning(note)
         self.get_logger().info(
@@ -335,8 +346,10 @@ class AdaptationNode(LifecycleNode):
         """Stop a running worker (the run counts as interrupted) and drop what configure made."""
         self._closing = True
         if self.manager is not None:
-            self.manager.close()
-        self.manager = None
+            self.manager.close()  # a goal waiting on the run gets its interrupted outcome
+        if self.action is not None:
+            self.action.close()
+        self.manager, self.action = None, None
         if self.update_pub is not None:
             self.destroy_lifecycle_publisher(self.update_pub)
         for service in self._configured_services:
@@ -436,7 +449,8 @@ class AdaptationNode(LifecycleNode):
 
     # --------------------------------------------------------------------- runs
 
-    def _start(self, trigger: str) -> str:
+    def _start(self, trigger: str) -> tuple[str, str]:
+        """Start a run: its version and what was logged about it."""
         version = self.manager.start(trigger)
         status = self.manager.status()
         parts = status.get("run_frames") or {}
@@ -445,11 +459,11 @@ class AdaptationNode(LifecycleNode):
             f"{parts.get('val')} held out"
         )
         self.get_logger().info(message)
-        return message
+        return version, message
 
     def _on_adapt(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         try:
-            response.message = self._start("service")
+            response.message = self._start("service")[1]
             response.success = True
         except AdaptationError as exc:
             response.success, response.message = False, str(exc)
@@ -458,6 +472,8 @@ class AdaptationNode(LifecycleNode):
 
     def _on_run_finished(self, outcome: RunOutcome) -> None:
         """Runs on the manager's supervising thread."""
+        if self.action is not None:
+            self.action.finished(outcome)
         log = self.get_logger()
         text = f"{outcome.version} {outcome.status} after {outcome.seconds:.1f} s: {outcome.reason}"
         if outcome.status == "accepted":
@@ -582,7 +598,9 @@ class AdaptationNode(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_managed(AdaptationNode, NODE_NAME, args, (AdaptationConfigError, ParameterException))
+    # Three threads: an Adapt goal holds one while its run goes, a cancel needs another.
+    errors = (AdaptationConfigError, ParameterException)
+    return run_managed(AdaptationNode, NODE_NAME, args, errors, threads=3)
 
 
 if __name__ == "__main__":

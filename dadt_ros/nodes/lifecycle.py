@@ -118,6 +118,7 @@ def run_managed(
     name: str,
     args: list[str] | None,
     errors: tuple[type[BaseException], ...],
+    threads: int = 2,
 ) -> int:
     """A node's ``main``: create it, autostart it where asked (exit 1 with the reason when that
     fails), spin until SIGINT/SIGTERM, and stop it cleanly. ``errors`` exit 1 with a message."""
@@ -135,7 +136,7 @@ def run_managed(
             print(f"{name}: error: {problem}", file=sys.stderr)
             code = 1
         else:
-            executor = MultiThreadedExecutor(num_threads=2)
+            executor = MultiThreadedExecutor(num_threads=threads)
             executor.add_node(node)
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -47,6 +47,7 @@ TEACHER_HEIGHTS: tuple[str, ...] = ("auto", "align", "off")  # dadt_ros.dadt.tun
 STATE_FILE = "state.json"
 JOB_FILE = "job.json"
 OUTCOME_FILE = "outcome.json"
+VALIDATIONS_FILE = "validations.jsonl"  # dadt.tuner's, named here too: that module needs torch
 WORKER_LOG = "worker.log"
 HISTORY = 20
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
@@ -263,6 +264,8 @@ class TrainingLog:
     steps: int = 0
     max_grad_norm: float = 0.0
     exploded: tuple[int, float] | None = None  # (step, grad_norm) of the first bad step
+    loss: float | None = None  # at the last logged step
+    val_ap: float | None = None  # of the last validation during the run
 
 
 def read_training_log(run_dir: Path, limit: float) -> TrainingLog:
@@ -270,6 +273,7 @@ def read_training_log(run_dir: Path, limit: float) -> TrainingLog:
     limit) in the newest ``log.csv`` under ``run_dir`` (an incomplete last row is skipped)."""
     logs = sorted(run_dir.rglob("log.csv"), key=lambda p: p.stat().st_mtime)
     out = TrainingLog()
+    out.val_ap = _last_validation(run_dir)
     if not logs:
         return out
     text = logs[-1].read_text(encoding="utf-8", errors="replace")
@@ -284,6 +288,8 @@ def read_training_log(run_dir: Path, limit: float) -> TrainingLog:
         except (TypeError, ValueError, KeyError):
             continue
         out.steps = max(out.steps, step)
+        loss = _float_or_none(row.get("loss"))
+        out.loss = loss if loss is not None else out.loss
         if norm is None:
             continue
         if math.isfinite(norm):
@@ -292,6 +298,25 @@ def read_training_log(run_dir: Path, limit: float) -> TrainingLog:
         if bad and out.exploded is None:
             out.exploded = (step, norm)
     return out
+
+
+def _float_or_none(cell: str | None) -> float | None:
+    try:
+        return float(cell) if cell else None
+    except ValueError:
+        return None
+
+
+def _last_validation(run_dir: Path) -> float | None:
+    """The score of the newest complete line of the tuner's ``validations.jsonl``."""
+    for path in run_dir.rglob(VALIDATIONS_FILE):
+        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+        for line in reversed(lines):
+            try:
+                return float(json.loads(line)["val_score"])
+            except (ValueError, KeyError, TypeError):
+                continue
+    return None
 
 
 # -------------------------------------------------------------------------- the manager
@@ -521,6 +546,7 @@ class AdaptationManager:
             }
             if run is not None:
                 out["progress"] = round(min(100.0, 100.0 * run.log.steps / self.config.steps), 1)
+                out.update(step=run.log.steps, loss=run.log.loss, val_ap=run.log.val_ap)
                 out["run_frames"] = {"train": run.train_frames, "val": run.val_frames}
                 out["run_seconds"] = round(time.monotonic() - run.started, 1)
                 out["pid"] = run.process.pid if run.process else None
@@ -574,6 +600,16 @@ class AdaptationManager:
         """Wait until no run is going; False on timeout."""
         with self._finished:
             return self._finished.wait_for(lambda: self._run is None, timeout)
+
+    def cancel(self, version: str) -> bool:
+        """Stop run ``version`` if it is the one going (it ends as interrupted, "cancelled");
+        False when it is not running."""
+        with self._lock:
+            run = self._run
+            if run is None or run.version != version or run.stop_reason is not None:
+                return False
+            run.stop_reason = ("interrupted", "cancelled")
+        return True
 
     def close(self, timeout: float = 10.0) -> None:
         """Stop a running worker (its run counts as interrupted) and wait for it."""

@@ -41,7 +41,9 @@ def levels(**changes) -> list[bytes]:
 def test_a_healthy_detector_has_no_findings():
     assert inference_findings(HEALTHY) == []
     # Off switches and an inactive node: no input expected, nothing to warn about.
-    assert levels(expected_rate_hz=0.0, rate_hz=0.5, latency_budget_ms=0.0, latency_p95_ms=1e4) == []
+    assert (
+        levels(expected_rate_hz=0.0, rate_hz=0.5, latency_budget_ms=0.0, latency_p95_ms=1e4) == []
+    )
     assert levels(active=False, silence_s=100.0, rate_hz=0.0) == []
     assert levels(rate_hz=None) == []  # a window not yet watched whole
 
@@ -50,7 +52,11 @@ def test_a_healthy_detector_has_no_findings():
     "changes, level, words",
     [
         ({"model_loaded": False}, ERROR, "no model loaded"),
-        ({"new_inference_errors": 2, "last_error": "RuntimeError: boom"}, ERROR, "RuntimeError: boom"),
+        (
+            {"new_inference_errors": 2, "last_error": "RuntimeError: boom"},
+            ERROR,
+            "RuntimeError: boom",
+        ),
         ({"silence_s": 1.5}, WARN, "no cloud for 1.5 s"),
         ({"rate_hz": 4.0}, WARN, "input rate 4.0 Hz below expected_rate_hz 9"),
         ({"latency_p95_ms": 51.0}, WARN, "p95 latency 51.0 ms over latency_budget_ms 50"),

@@ -41,7 +41,9 @@ def managed_argv(module: str, *params: str) -> list[str]:
 
 
 def state_of(collector, node: str) -> int:
-    return call_service(collector.node, GetState, f"{NS}/{node}/get_state", GetState.Request()).current_state.id
+    return call_service(
+        collector.node, GetState, f"{NS}/{node}/get_state", GetState.Request()
+    ).current_state.id
 
 
 def change(collector, node: str, transition: int) -> bool:
@@ -79,7 +81,9 @@ def detections_for(collector, publisher, stamp: int, timeout: float = 10.0) -> b
     msg = cloud_to_msg(xyzi_to_cloud_fields(POINTS, frame_id="lidar", stamp_ns=stamp))
     publisher.publish(msg)
     return collector.wait_until(
-        lambda c: stamp in {stamp_to_ns(m.msg.header.stamp) for m in c.messages(f"{NS}/detections")},
+        lambda c: (
+            stamp in {stamp_to_ns(m.msg.header.stamp) for m in c.messages(f"{NS}/detections")}
+        ),
         timeout,
     )
 
