@@ -12,8 +12,11 @@
     stamp_tolerance_ms: 1.0
     # Unpaired ones are dropped (and counted) once newer stamps are this much later.
     match_timeout_s: 2.0
-    # TF frame the labels must be in; "" = the frame of the cloud they label.
+    # Frame the labels must be in ("" = any). Labels in another frame than their cloud's are
+    # moved into the cloud's with TF (/tf_static, /tf); without a transform they are rejected.
     frame_id: ""
+    # Managed (lifecycle) node: true configures and activates at start; false waits unconfigured.
+    autostart: true
     # Intensity scaling to the model's 0..1, as the inference node's: unit, byte, tanh.
     intensity_mode: unit
     max_points: 2000000

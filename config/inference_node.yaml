@@ -19,7 +19,19 @@
     # height above the road minus the model's training sensor's (shipped model: Pandar40, 1.6 m).
     # `dadt eval --data ROOT --z-shift auto` estimates it from labelled frames.
     z_shift: 0.0
-    # frame_id of the outputs; "" keeps each cloud's own.
-    frame_id_override: ""
+    # TF frame of the published detections and markers; "" = each cloud's own. Without a
+    # transform yet they stay in the cloud's frame (counted as tf_unavailable in diagnostics).
+    target_frame: ""
+    # TF frame whose z = 0 is the road (base_footprint, or a base_link on the ground): set, the
+    # z_shift comes from TF (the cloud frame's height in it minus the model's sensor's).
+    ground_frame: ""
     # Intensity scaling to the model's 0..1: unit (as is), byte (0..255 counts), tanh.
     intensity_mode: unit
+    # Diagnostics WARN when fewer clouds than this arrive per second, or when the p95
+    # cloud-to-detections latency is over this budget; 0 = not checked. Both may change while
+    # running. WARN too after 1 s without a cloud while active.
+    expected_rate_hz: 0.0
+    latency_budget_ms: 0.0
+    # Managed (lifecycle) node: true configures and activates at start; false waits
+    # unconfigured for a lifecycle manager (ros2 lifecycle set /dadt_inference configure).
+    autostart: true

@@ -32,7 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header, String
@@ -44,13 +44,15 @@ from dadt_ros.data.ros_types import msg_to_boxes
 from dadt_ros.nodes.adapt_action import AdaptActionServer
 from dadt_ros.nodes.diagnostics import DIAGNOSTICS_TOPIC, adaptation_findings, diagnostic_array
 from dadt_ros.nodes.lifecycle import (
+    ManagedNode,
+    check_choices,
     declare_autostart,
     parameter_descriptor,
     run_managed,
-    transition,
 )
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
 from dadt_ros.nodes.ros_cloud import stamp_to_ns
+from dadt_ros.nodes.transforms import TfListener, TransformError, transform_boxes
 from dadt_ros.paths import cache_dir
 from dadt_ros.pointcloud import PointCloudError, cloud_to_xyzi
 from dadt_ros.runtime.adaptation import (
@@ -93,7 +95,13 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
             "Unpaired clouds/labels older than this are dropped", float_range=(0.01, 600.0)
         ),
     ),
-    "frame_id": ("", parameter_descriptor("TF frame labels must be in; '' = the cloud's own")),
+    "frame_id": (
+        "",
+        parameter_descriptor(
+            "Frame labels must be in ('' = any); labels in another frame than their cloud's are "
+            "moved into the cloud's with TF"
+        ),
+    ),
     "intensity_mode": (
         "unit",
         parameter_descriptor("Intensity scaling, as the inference node's", choices=INTENSITY_MODES),
@@ -196,11 +204,13 @@ def _status_qos() -> QoSProfile:
     )
 
 
-class AdaptationNode(LifecycleNode):
+class AdaptationNode(ManagedNode):
     """See the module docstring. A managed node: ``configure`` checks the parameters and opens
     the buffer and the base model, ``activate`` subscribes and republishes the current update,
     ``deactivate`` unsubscribes (a run in progress goes on), ``cleanup`` and ``shutdown`` stop a
     running worker. :meth:`close` does what ``shutdown`` does; call it before destroying."""
+
+    CONFIGURE_ERRORS = (AdaptationConfigError, AdaptationError, OSError, ValueError)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
@@ -209,7 +219,6 @@ class AdaptationNode(LifecycleNode):
         declare_autostart(self)
         self.config = {name: self.get_parameter(name).value for name in PARAMETERS}
         self.manager: AdaptationManager | None = None
-        self.transition_error = ""  # why the last transition failed, for autostart to report
         self._lock = threading.Lock()
         self.rejected_labels: Counter[str] = Counter()
         self.rejected_clouds: Counter[str] = Counter()
@@ -218,10 +227,10 @@ class AdaptationNode(LifecycleNode):
         self.updates_published = 0
         self._warned_at: dict[str, float] = {}
         self._closing = False
-        self._active_subscriptions: list[Any] = []
         self._configured_services: list[Any] = []
         self.update_pub: Any = None
         self.action: AdaptActionServer | None = None
+        self.tf: TfListener | None = None
         self.status_pub = self.create_publisher(String, "~/status", _status_qos())
         # Diagnostics run in every state: an unconfigured node reports that it has no model.
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
@@ -235,23 +244,9 @@ class AdaptationNode(LifecycleNode):
 
     # --------------------------------------------------------------------- lifecycle
 
-    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        try:
-            self._configure()
-        except (AdaptationConfigError, AdaptationError, OSError, ValueError) as exc:
-            self.transition_error = str(exc)
-            self.get_logger().error(f"configure failed: {exc}")
-            self._release()
-            return transition(False)
-        self.transition_error = ""
-        return super().on_configure(state)
-
     def _configure(self) -> None:
-        for name, choices in (("qos", CLOUD_QOS_NAMES), ("intensity_mode", INTENSITY_MODES)):
-            if self.config[name] not in choices:
-                raise AdaptationConfigError(
-                    f"parameter {name} is {self.config[name]!r}; choose one of {', '.join(choices)}"
-                )
+        choices = {"qos": CLOUD_QOS_NAMES, "intensity_mode": INTENSITY_MODES}
+        check_choices(self.config, choices, AdaptationConfigError)
         settings = AdaptationConfig(
             **{key: self.config[key] for key in AdaptationConfig.__dataclass_fields__}
         )
@@ -270,6 +265,7 @@ class AdaptationNode(LifecycleNode):
             ModelUpdate, UPDATE_TOPIC, model_update_qos()
         )
         self._configured_services = [self.create_service(Trigger, "~/adapt", self._on_adapt)]
+        self.tf = TfListener(self)
         manager = self.manager
         self.action = AdaptActionServer(
             self,
@@ -290,7 +286,7 @@ class AdaptationNode(LifecycleNode):
         # One group for the data: frames are stored one at a time, in arrival order, while the
         # status timer and the service run on the executor's other thread.
         data = MutuallyExclusiveCallbackGroup()
-        self._active_subscriptions = [
+        self.active_subscriptions = [
             self.create_subscription(
                 PointCloud2,
                 POINTS_TOPIC,
@@ -319,29 +315,6 @@ class AdaptationNode(LifecycleNode):
         )
         return result
 
-    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._unsubscribe()
-        self.get_logger().info("deactivated: no longer subscribed")
-        return super().on_deactivate(state)
-
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._release()
-        self.get_logger().info("cleaned up")
-        return super().on_cleanup(state)
-
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.close()
-        return super().on_shutdown(state)
-
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.close()
-        return super().on_error(state)
-
-    def _unsubscribe(self) -> None:
-        for subscription in self._active_subscriptions:
-            self.destroy_subscription(subscription)
-        self._active_subscriptions = []
-
     def _release(self) -> None:
         """Stop a running worker (the run counts as interrupted) and drop what configure made."""
         self._closing = True
@@ -349,17 +322,15 @@ class AdaptationNode(LifecycleNode):
             self.manager.close()  # a goal waiting on the run gets its interrupted outcome
         if self.action is not None:
             self.action.close()
+        if self.tf is not None:
+            self.tf.destroy()
+            self.tf = None
         self.manager, self.action = None, None
         if self.update_pub is not None:
             self.destroy_lifecycle_publisher(self.update_pub)
         for service in self._configured_services:
             self.destroy_service(service)
         self.update_pub, self._configured_services = None, []
-
-    def close(self) -> None:
-        """Unsubscribe, stop a running worker and release everything."""
-        self._unsubscribe()
-        self._release()
 
     # --------------------------------------------------------------------- frames
 
@@ -414,11 +385,20 @@ class AdaptationNode(LifecycleNode):
             self._store(stamp, *pair)
 
     def _store(self, stamp: int, cloud: _Cloud, labels: _Labels) -> None:
-        expected = self.config["frame_id"] or cloud.frame_id
-        if labels.frame_id != expected:
+        expected = self.config["frame_id"]
+        if expected and labels.frame_id != expected:
             detail = f"labels in {labels.frame_id!r}, expected {expected!r} (stamp {stamp})"
             self._reject(self.rejected_labels, "labels", "unknown_frame", detail)
             return
+        boxes = labels.boxes
+        if labels.frame_id != cloud.frame_id:
+            try:  # the buffer holds boxes in their cloud's frame: training never sees TF
+                matrix = self.tf.lookup(cloud.frame_id, labels.frame_id)
+            except TransformError as exc:
+                detail = f"labels in {labels.frame_id!r}, cloud in {cloud.frame_id!r}: {exc}"
+                self._reject(self.rejected_labels, "labels", "no_transform", detail)
+                return
+            boxes = transform_boxes(boxes, matrix).astype(labels.boxes.dtype)
         if stamp in self._buffered_stamps:  # a looping replay sends the same frames again
             with self._lock:
                 self.duplicates += 1
@@ -426,7 +406,7 @@ class AdaptationNode(LifecycleNode):
         frame = LabelledFrame(
             frame_id=str(stamp),
             points=cloud.points,
-            boxes=labels.boxes,
+            boxes=boxes,
             names=labels.names,
             ring=cloud.ring,
             stamp_ns=stamp,
@@ -438,7 +418,7 @@ class AdaptationNode(LifecycleNode):
         with self._lock:
             self.acknowledged += 1
         self.get_logger().info(
-            f"acknowledged frame seq={seq} stamp={stamp} ({len(labels.boxes)} boxes, "
+            f"acknowledged frame seq={seq} stamp={stamp} ({len(boxes)} boxes, "
             f"{len(self.buffer)} buffered)"
         )
         if self.manager.due(self.config["train_every_n"]):

@@ -14,6 +14,7 @@ config/inference_node.yaml -p checkpoint:=model.pt``.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import threading
 import time
@@ -32,7 +33,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
@@ -50,14 +51,16 @@ from dadt_ros.nodes.diagnostics import (
     inference_findings,
 )
 from dadt_ros.nodes.lifecycle import (
+    ManagedNode,
+    check_choices,
     declare_autostart,
     parameter_descriptor,
     run_managed,
-    transition,
 )
 from dadt_ros.nodes.markers import detections_to_markers
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
 from dadt_ros.nodes.ros_cloud import detections_to_ros, stamp_to_ns
+from dadt_ros.nodes.transforms import TfListener, TransformError, transform_boxes
 from dadt_ros.pointcloud import PointCloudError, cloud_to_xyzi
 from dadt_ros.runtime.latency import LatencyStats
 from dadt_ros.runtime.latest_slot import LatestSlot
@@ -70,6 +73,7 @@ from dadt_ros.runtime.model_holder import (
     checkpoint_version,
     normalise_intensity,
 )
+from dadt_ros.sim.profiles import PROFILES
 
 NODE_NAME = "dadt_inference"
 # Relative names: they resolve in the node's namespace (__ns:=/robot1 gives /robot1/points) and
@@ -123,7 +127,20 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
             float_range=(-5.0, 5.0),
         ),
     ),
-    "frame_id_override": ("", parameter_descriptor("frame_id of the outputs; '' keeps the cloud's")),
+    "target_frame": (
+        "",
+        parameter_descriptor(
+            "TF frame of the published detections and markers; '' = each cloud's own"
+        ),
+    ),
+    "ground_frame": (
+        "",
+        parameter_descriptor(
+            "TF frame whose z = 0 is the road (base_footprint; base_link where it lies on the "
+            "ground). Set: z_shift is the cloud frame's height in it minus the model's sensor's, "
+            "from TF; '' = the z_shift parameter"
+        ),
+    ),
     "intensity_mode": (
         "unit",
         parameter_descriptor(
@@ -149,11 +166,13 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
 }
 
 
-class InferenceNode(LifecycleNode):
+class InferenceNode(ManagedNode):
     """See the module docstring. A managed node: ``configure`` checks the parameters and loads
     the model, ``activate`` subscribes (publishers send only while active), ``deactivate``
     unsubscribes, ``cleanup`` and ``shutdown`` stop the threads and drop the model.
     :meth:`close` does what ``shutdown`` does; call it before destroying the node."""
+
+    CONFIGURE_ERRORS = (InferenceConfigError, CheckpointError, OSError)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
@@ -165,7 +184,6 @@ class InferenceNode(LifecycleNode):
         self.holder: ModelHolder | None = None
         self.worker: InferenceWorker | None = None
         self._loader: threading.Thread | None = None
-        self.transition_error = ""  # why the last transition failed, for autostart to report
         self.latency = LatencyStats()
         self.slot = LatestSlot()
         self.dropped_points = 0
@@ -174,11 +192,12 @@ class InferenceNode(LifecycleNode):
         self._warned_at: dict[str, float] = {}
         self._jobs: Queue = Queue()
         self.arrivals = ArrivalClock()
-        self._active = False
         self._errors_reported = 0
         self._last_error = ""
         self._refused_update = ""  # the last update's refusal; cleared by the next swap
-        self._active_subscriptions: list[Any] = []
+        self.tf: TfListener | None = None
+        self.tf_unavailable = 0  # lookups that failed (outputs kept in the cloud's frame)
+        self._mount_heights: dict[str, float] = {}
         self._configured_publishers: list[Any] = []
         self._configured_services: list[Any] = []
         # Diagnostics run in every state: an unconfigured node reports that it has no model.
@@ -193,23 +212,9 @@ class InferenceNode(LifecycleNode):
 
     # --------------------------------------------------------------------- lifecycle
 
-    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        try:
-            self._configure()
-        except (InferenceConfigError, CheckpointError, OSError) as exc:
-            self.transition_error = str(exc)
-            self.get_logger().error(f"configure failed: {exc}")
-            self._release()
-            return transition(False)
-        self.transition_error = ""
-        return super().on_configure(state)
-
     def _configure(self) -> None:
-        for name, choices in (("qos", CLOUD_QOS_NAMES), ("intensity_mode", INTENSITY_MODES)):
-            if self.config[name] not in choices:
-                raise InferenceConfigError(
-                    f"parameter {name} is {self.config[name]!r}; choose one of {', '.join(choices)}"
-                )
+        choices = {"qos": CLOUD_QOS_NAMES, "intensity_mode": INTENSITY_MODES}
+        check_choices(self.config, choices, InferenceConfigError)
         torch.set_num_threads(int(self.config["torch_threads"]))
         self.holder = ModelHolder.from_checkpoint(self.checkpoint_path)
         reliable = detections_qos()
@@ -224,6 +229,8 @@ class InferenceNode(LifecycleNode):
             self.create_service(Trigger, "~/reload", self._on_reload, callback_group=services),
             self.create_service(Trigger, "~/rollback", self._on_rollback, callback_group=services),
         ]
+        if self.config["target_frame"] or self.config["ground_frame"]:
+            self.tf = TfListener(self)
         self.slot = LatestSlot()
         self.worker = InferenceWorker(
             self.holder,
@@ -241,14 +248,14 @@ class InferenceNode(LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         assert self.holder is not None  # the state machine activates configured nodes only
-        self._active_subscriptions = [
+        self.active_subscriptions = [
             self.create_subscription(
                 PointCloud2, POINTS_TOPIC, self._on_cloud, cloud_qos(self.config["qos"])
             ),
             self.create_subscription(ModelUpdate, UPDATE_TOPIC, self._on_update, model_update_qos()),
         ]
         self.arrivals.restart()
-        self._active = True
+        self.active = True
         result = super().on_activate(state)
         self.get_logger().info(
             f"ready: serving {self.holder.current()[1]} from {self.checkpoint_path}; "
@@ -256,30 +263,6 @@ class InferenceNode(LifecycleNode):
             f"{self.resolve_topic_name(DETECTIONS_TOPIC)}"
         )
         return result
-
-    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._unsubscribe()
-        self.get_logger().info("deactivated: no longer subscribed")
-        return super().on_deactivate(state)
-
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._release()
-        self.get_logger().info("cleaned up: model unloaded")
-        return super().on_cleanup(state)
-
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.close()
-        return super().on_shutdown(state)
-
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.close()  # back to unconfigured with nothing running
-        return super().on_error(state)
-
-    def _unsubscribe(self) -> None:
-        self._active = False
-        for subscription in self._active_subscriptions:
-            self.destroy_subscription(subscription)
-        self._active_subscriptions = []
 
     def _release(self) -> None:
         """Stop the worker and loader threads (waits for a frame in progress) and drop the
@@ -295,12 +278,10 @@ class InferenceNode(LifecycleNode):
         for service in self._configured_services:
             self.destroy_service(service)
         self._configured_publishers, self._configured_services = [], []
-        self.holder = None
-
-    def close(self) -> None:
-        """Unsubscribe and release everything (the node may then be destroyed)."""
-        self._unsubscribe()
-        self._release()
+        if self.tf is not None:
+            self.tf.destroy()
+        self.tf, self.holder = None, None
+        self._mount_heights = {}
 
     # --------------------------------------------------------------------- clouds
 
@@ -340,17 +321,63 @@ class InferenceNode(LifecycleNode):
         normalise_intensity(points, self.config["intensity_mode"])
         self.slot.put(CloudFrame(msg.header, points, received_at))
 
+    def _tf_failed(self, what: str, exc: Exception) -> None:
+        with self._counts_lock:
+            self.tf_unavailable += 1
+        now = time.monotonic()
+        if now - self._warned_at.get("tf", -WARNING_PERIOD_S) >= WARNING_PERIOD_S:
+            self._warned_at["tf"] = now
+            self.get_logger().warning(f"{what}: {exc}")
+
+    def _z_shift(self, cloud_frame: str) -> float:
+        """The z_shift parameter, or with ground_frame set the mount height from TF minus the
+        model's sensor's (cached per frame: mounts are static)."""
+        ground = self.config["ground_frame"]
+        if not ground or self.tf is None:
+            return float(self.config["z_shift"])
+        meta = self.holder.current_meta if self.holder is not None else None
+        sensor = PROFILES.get(str(meta.sensor).lower()) if meta is not None else None
+        if sensor is None:
+            self._tf_failed("no z_shift from TF", ValueError("the model's sensor has no profile"))
+            return float(self.config["z_shift"])
+        if cloud_frame not in self._mount_heights:
+            try:
+                height = float(self.tf.lookup(ground, cloud_frame)[2, 3])
+            except TransformError as exc:
+                self._tf_failed(f"no mount height of {cloud_frame!r} yet; z_shift parameter", exc)
+                return float(self.config["z_shift"])
+            self._mount_heights[cloud_frame] = height
+            self.get_logger().info(
+                f"{cloud_frame} is {height:.3f} m above {ground}: z_shift "
+                f"{height - sensor.mount_height:+.3f} for {sensor.name}"
+            )
+        return self._mount_heights[cloud_frame] - sensor.mount_height
+
     def _infer(self, model: Any, frame: CloudFrame) -> Detections:
         threshold = float(self.get_parameter("score_threshold").value)
-        if self.config["z_shift"]:
-            model = HeightShiftedModel(model, self.config["z_shift"])
+        z_shift = self._z_shift(frame.header.frame_id)
+        if z_shift:
+            model = HeightShiftedModel(model, z_shift)
         return model.predict([frame.points], threshold)[0]
 
-    def _publish(self, frame: CloudFrame, detections: Detections, version: str) -> None:
-        header = Header(
-            stamp=frame.header.stamp,
-            frame_id=self.config["frame_id_override"] or frame.header.frame_id,
+    def _in_target_frame(self, frame_id: str, detections: Detections) -> tuple[str, Detections]:
+        """``detections`` moved to target_frame; kept in the cloud's frame (and counted) while
+        TF cannot link the two."""
+        target = self.config["target_frame"]
+        if not target or target == frame_id or self.tf is None:
+            return frame_id, detections
+        try:
+            matrix = self.tf.lookup(target, frame_id)
+        except TransformError as exc:
+            self._tf_failed(f"detections stay in {frame_id!r}", exc)
+            return frame_id, detections
+        return target, dataclasses.replace(
+            detections, boxes=transform_boxes(detections.boxes, matrix)
         )
+
+    def _publish(self, frame: CloudFrame, detections: Detections, version: str) -> None:
+        frame_id, detections = self._in_target_frame(frame.header.frame_id, detections)
+        header = Header(stamp=frame.header.stamp, frame_id=frame_id)
         self.detections_pub.publish(
             detections_to_ros(
                 detections, stamp_ns=stamp_to_ns(header.stamp), frame_id=header.frame_id
@@ -482,6 +509,7 @@ class InferenceNode(LifecycleNode):
                 "rejected": str(sum(rejected.values())),
                 "dropped_points": str(self.dropped_points),
                 "inference_errors": str(worker.errors),
+                "tf_unavailable": str(self.tf_unavailable),
             }
         values.update({f"rejected/{reason}": str(n) for reason, n in sorted(rejected.items())})
         values["updates_accepted"] = str(counts["accepted"])
@@ -494,7 +522,7 @@ class InferenceNode(LifecycleNode):
         values["swap_gaps_ms"] = ",".join(f"{1e3 * g:.1f}" for g in gaps)
         rate = self.arrivals.rate_hz()
         values["input_rate_hz"] = "" if rate is None else f"{rate:.2f}"
-        values["lifecycle_active"] = str(self._active).lower()
+        values["lifecycle_active"] = str(self.active).lower()
         return values
 
     def _facts(self, values: dict[str, str]) -> InferenceFacts:
@@ -502,7 +530,7 @@ class InferenceNode(LifecycleNode):
         new_errors, self._errors_reported = max(0, errors - self._errors_reported), errors
         return InferenceFacts(
             model_loaded=bool(values["model_version"]),
-            active=self._active,
+            active=self.active,
             silence_s=self.arrivals.silence_s(),
             rate_hz=self.arrivals.rate_hz(),
             expected_rate_hz=float(self.get_parameter("expected_rate_hz").value),
@@ -521,7 +549,7 @@ class InferenceNode(LifecycleNode):
                 f"{self.get_name()}: detector",
                 self.get_fully_qualified_name(),
                 inference_findings(self._facts(values)),
-                f"serving {values['model_version']}" if self._active else "inactive",
+                f"serving {values['model_version']}" if self.active else "inactive",
                 values,
             )
         )

@@ -10,13 +10,13 @@ import sys
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Protocol
+from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -88,17 +88,75 @@ def declare_autostart(node: Node) -> bool:
     return bool(node.declare_parameter(AUTOSTART, True, descriptor).value)
 
 
-class ManagedNode(Protocol):
-    """What :func:`run_managed` needs of a node: a lifecycle node that says why its last
-    transition failed and stops its threads on :meth:`close`."""
+def check_choices(
+    config: dict[str, Any], choices: dict[str, tuple[str, ...]], error: type[Exception]
+) -> None:
+    """``error`` naming the first parameter whose value is not one of its choices."""
+    for name, allowed in choices.items():
+        if config[name] not in allowed:
+            raise error(f"parameter {name} is {config[name]!r}; choose one of {', '.join(allowed)}")
 
-    transition_error: str
 
-    def trigger_configure(self) -> TransitionCallbackReturn: ...
-    def trigger_activate(self) -> TransitionCallbackReturn: ...
-    def get_parameter(self, name: str) -> rclpy.parameter.Parameter: ...
-    def close(self) -> None: ...
-    def destroy_node(self) -> None: ...
+class ManagedNode(LifecycleNode):
+    """The transitions both nodes share. A subclass implements :meth:`_configure` (raising one
+    of ``CONFIGURE_ERRORS`` fails the transition, reported in :attr:`transition_error`),
+    :meth:`_release` (undoes what configure made, whatever part of it exists) and
+    ``on_activate``, keeping its subscriptions in :attr:`active_subscriptions`.
+    :meth:`close` does what ``shutdown`` does; call it before destroying the node."""
+
+    CONFIGURE_ERRORS: tuple[type[Exception], ...] = (ValueError, OSError)
+
+    def __init__(self, node_name: str, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self.transition_error = ""  # why the last configure failed, for autostart to report
+        self.active = False
+        self.active_subscriptions: list[Any] = []
+
+    def _configure(self) -> None:
+        raise NotImplementedError
+
+    def _release(self) -> None:
+        raise NotImplementedError
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self._configure()
+        except self.CONFIGURE_ERRORS as exc:
+            self.transition_error = str(exc)
+            self.get_logger().error(f"configure failed: {exc}")
+            self._release()
+            return TransitionCallbackReturn.FAILURE
+        self.transition_error = ""
+        return super().on_configure(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._unsubscribe()
+        self.get_logger().info("deactivated: no longer subscribed")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        self.get_logger().info("cleaned up: model unloaded")
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.close()
+        return super().on_shutdown(state)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.close()  # back to unconfigured with nothing running
+        return super().on_error(state)
+
+    def _unsubscribe(self) -> None:
+        self.active = False
+        for subscription in self.active_subscriptions:
+            self.destroy_subscription(subscription)
+        self.active_subscriptions = []
+
+    def close(self) -> None:
+        """Unsubscribe and release everything (the node may then be destroyed)."""
+        self._unsubscribe()
+        self._release()
 
 
 def autostart(node: ManagedNode) -> str | None:
@@ -107,10 +165,6 @@ def autostart(node: ManagedNode) -> str | None:
         if trigger() != TransitionCallbackReturn.SUCCESS:
             return node.transition_error or f"{name} failed"
     return None
-
-
-def transition(ok: bool) -> TransitionCallbackReturn:
-    return TransitionCallbackReturn.SUCCESS if ok else TransitionCallbackReturn.FAILURE
 
 
 def run_managed(
@@ -138,7 +192,13 @@ def run_managed(
         else:
             executor = MultiThreadedExecutor(num_threads=threads)
             executor.add_node(node)
-            executor.spin()
+            try:
+                executor.spin()
+            except Exception:
+                # A SIGTERM that shuts the context down while the executor builds its wait set
+                # surfaces as an RCLError ("context is not valid"), not as a shutdown.
+                if node.context.ok():
+                    raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # SIGINT / SIGTERM: rclpy has shut the context down; a normal stop
     except errors as exc:

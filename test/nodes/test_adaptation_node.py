@@ -304,7 +304,7 @@ def test_malformed_labels_are_rejected_and_counted(ros_domain, tmp_path, checkpo
         ("Car", good_box * [1, 1, 1, 1, -1, 1, 1], "lidar", "lidar"),
         ("", good_box, "lidar", "lidar"),
         ("Car", good_box, "", "lidar"),
-        ("Car", good_box, "map", "lidar"),  # labels of another frame than the cloud's
+        ("Car", good_box, "map", "lidar"),  # another frame than the cloud's, and no TF
         ("Pedestrian", good_box, "lidar", "lidar"),
     ]
     with (
@@ -337,7 +337,8 @@ def test_malformed_labels_are_rejected_and_counted(ros_domain, tmp_path, checkpo
         "non_finite_box": 1,
         "non_positive_size": 1,
         "empty_class": 1,
-        "unknown_frame": 2,
+        "unknown_frame": 1,
+        "no_transform": 1,
     }
     assert status["buffer_size"] == 2 and status["state"] == "idle"
     assert not answer.success and "2 frame(s) buffered, a run needs min_frames=5" in answer.message

@@ -340,9 +340,7 @@ def _malformed_clouds() -> dict[str, PointCloud2]:
 
 def test_malformed_clouds_are_rejected_and_counted(ros_domain, checkpoint_v1):
     with collecting(TOPICS) as collector:
-        with ros_process(
-            node_argv(checkpoint_v1, "frame_id_override:=base_lidar"), ready="ready: serving v1"
-        ) as node:
+        with ros_process(node_argv(checkpoint_v1), ready="ready: serving v1") as node:
             source = CloudSource(collector)
             source.warm_up()
             for msg in _malformed_clouds().values():
@@ -361,7 +359,7 @@ def test_malformed_clouds_are_rejected_and_counted(ros_domain, checkpoint_v1):
         "rejected/non_finite": "1",
     }
     assert values["dropped_points"] == "7" and values["inference_errors"] == "0"
-    assert {m.msg.header.frame_id for m in collector.messages(DETECTIONS)} == {"base_lidar"}
+    assert {m.msg.header.frame_id for m in collector.messages(DETECTIONS)} == {"lidar"}
 
 
 def test_services_reload_and_rollback_then_sigterm_exits_0(ros_domain, tmp_path, checkpoint_v1):
