@@ -28,8 +28,12 @@
     min_frames: 5
     # Initial (base) model; "" = the shipped checkpoint. Accepted runs become the next base.
     checkpoint: ""
+    # Finetuning options: dadt_ros/dadt/options.py documents each one, its range and default
+    # (test/dadt/test_options.py checks these values against it).
     # dadt (teacher distillation, PLBG to source_beams) or vanilla finetuning.
     method: dadt
+    # keep: start from the pre-trained head (classes it knows); new: a fresh head (the paper).
+    head: keep
     source_beams: 40
     plbg: true
     # match: the teacher keeps the target beams nearest the source sensor's elevations;
@@ -42,9 +46,15 @@
     teacher_height: auto
     target_mount_height: 0.0
     steps: 200
+    # Wall-time budget of a run in s (0.0 = none); patience: validations without a better score
+    # before a run stops (0 = off).
+    time_budget_s: 0.0
+    patience: 0
     batch_size: 4
     lr: 0.002
     validations: 2
+    # Checkpoint kept: best, last, or auto (last when fewer than 5 frames validate).
+    checkpoint_rule: auto
     # Held-out share of the buffer: the same frames judge every run and are never trained on.
     val_fraction: 0.2
     # kitti: moderate 3D AP R40; waymo: LEVEL_1 AP; mean over classes with ground truth.
@@ -54,7 +64,10 @@
     # A logged (pre-clipping) gradient norm above this stops a run as diverged; 0.0 = off.
     # A randomly initialised head starts near 1e2..1e4 (second_small under DADT: ~1.2e4).
     max_grad_norm: 1000000.0
-    # The trainer's threads and niceness: the inference node keeps its rate on the same cores.
-    worker_threads: 1
+    # The trainer's threads (0: the cores the inference node leaves, at least 1) and niceness
+    # (lower priority, so inference keeps its rate on shared cores).
+    worker_threads: 0
     worker_nice: 10
+    # Precision of the trainer's dense layers: auto (bf16 only on a CPU with native bf16), fp32, bf16.
+    precision: auto
     seed: 0

@@ -39,6 +39,8 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection3DArray
 
+from dadt_ros.compute.threads import WORKER_NICE
+from dadt_ros.dadt.options import node_parameters
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.ros_types import msg_to_boxes
 from dadt_ros.nodes.adapt_action import AdaptActionServer
@@ -56,10 +58,6 @@ from dadt_ros.nodes.transforms import TfListener, TransformError, transform_boxe
 from dadt_ros.paths import cache_dir
 from dadt_ros.pointcloud import PointCloudError, cloud_to_xyzi
 from dadt_ros.runtime.adaptation import (
-    METHODS,
-    METRICS,
-    PLBG_SELECTIONS,
-    TEACHER_HEIGHTS,
     AdaptationBuffer,
     AdaptationConfig,
     AdaptationError,
@@ -120,46 +118,6 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     ),
     "min_frames": (5, parameter_descriptor("Frames a run needs at least", int_range=(2, 1_000_000))),
     "checkpoint": ("", parameter_descriptor("Initial (base) model; '' = the shipped checkpoint")),
-    "method": ("dadt", parameter_descriptor("Finetuning method", choices=METHODS)),
-    "source_beams": (40, parameter_descriptor("Beams of the pre-training sensor", int_range=(1, 512))),
-    "plbg": (True, parameter_descriptor("Teacher input resampled to the source's beams (DADT)")),
-    "plbg_select": (
-        "auto",
-        parameter_descriptor(
-            "PLBG beams: match (nearest the source sensor's elevations), even (source_beams "
-            "evenly spaced), auto (match for a known sensor profile, else even)",
-            choices=PLBG_SELECTIONS,
-        ),
-    ),
-    "teacher_height": (
-        "auto",
-        parameter_descriptor(
-            "DADT teacher height: align (the teacher's cloud moved so the road lies as far "
-            "below it as below the source sensor), off (the paper), auto (align where the "
-            "source sensor has a profile and the clouds show a road)",
-            choices=TEACHER_HEIGHTS,
-        ),
-    ),
-    "target_mount_height": (
-        0.0,
-        parameter_descriptor(
-            "This LiDAR's height above the road (m) for teacher_height align; 0 = estimate it "
-            "from the buffered clouds",
-            float_range=(0.0, 9.99),
-        ),
-    ),
-    "steps": (200, parameter_descriptor("Optimiser steps per run", int_range=(1, 1_000_000))),
-    "batch_size": (4, parameter_descriptor("Frames per step", int_range=(1, 256))),
-    "lr": (2e-3, parameter_descriptor("Peak learning rate", float_range=(1e-7, 1.0))),
-    "validations": (2, parameter_descriptor("Validations per run (best kept)", int_range=(1, 100))),
-    "val_fraction": (
-        0.2,
-        parameter_descriptor("Share of frames held out for validation", float_range=(0.01, 0.9)),
-    ),
-    "metric": (
-        "kitti",
-        parameter_descriptor("Validation AP: kitti (moderate 3D R40) or waymo (L1)", choices=METRICS),
-    ),
     "tolerance_ap": (
         1.0,
         parameter_descriptor(
@@ -173,9 +131,34 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
             "A logged gradient norm above this stops the run; 0 = off", float_range=(0.0, 1e12)
         ),
     ),
-    "worker_threads": (1, parameter_descriptor("torch/OpenMP threads of the trainer", int_range=(1, 256))),
-    "worker_nice": (10, parameter_descriptor("Niceness added to the trainer process", int_range=(0, 19))),
-    "seed": (0, parameter_descriptor("Seed of the finetuning runs", int_range=(0, 2**31 - 1))),
+    "worker_threads": (
+        0,
+        parameter_descriptor(
+            "Compute threads of the trainer (0: the cores an inference node beside it leaves, at "
+            "least 1)",
+            int_range=(0, 256),
+        ),
+    ),
+    "worker_nice": (
+        WORKER_NICE,
+        parameter_descriptor(
+            "Niceness added to the trainer process, so inference keeps shared cores",
+            int_range=(0, 19),
+        ),
+    ),
+    # The finetuning options (method, head, steps, ...): dadt_ros.dadt.options declares them.
+    **{
+        name: (
+            parameter.default,
+            parameter_descriptor(
+                parameter.description,
+                float_range=parameter.float_range,
+                int_range=parameter.int_range,
+                choices=parameter.choices,
+            ),
+        )
+        for name, parameter in node_parameters().items()
+    },
 }
 
 
@@ -236,6 +219,13 @@ class AdaptationNode(ManagedNode):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_timer(STATUS_PERIOD_S, self.publish_status)
 
+    @property
+    def runs(self) -> AdaptationManager:
+        """The run manager, for the callbacks that exist only while the node is configured."""
+        if self.manager is None:
+            raise AdaptationError("the node is not configured")
+        return self.manager
+
     def _checkpoint_path(self) -> Path:
         from dadt_ros.models.pretrained import default_checkpoint_path
 
@@ -247,9 +237,7 @@ class AdaptationNode(ManagedNode):
     def _configure(self) -> None:
         choices = {"qos": CLOUD_QOS_NAMES, "intensity_mode": INTENSITY_MODES}
         check_choices(self.config, choices, AdaptationConfigError)
-        settings = AdaptationConfig(
-            **{key: self.config[key] for key in AdaptationConfig.__dataclass_fields__}
-        )
+        settings = AdaptationConfig.from_parameters(self.config)
         buffer_dir = Path(self.config["buffer_dir"] or cache_dir() / "adaptation" / "buffer")
         self.buffer = AdaptationBuffer(buffer_dir.expanduser(), self.config["buffer_capacity"])
         self._buffered_stamps = set(self.buffer.stamps())
@@ -393,6 +381,8 @@ class AdaptationNode(ManagedNode):
         boxes = labels.boxes
         if labels.frame_id != cloud.frame_id:
             try:  # the buffer holds boxes in their cloud's frame: training never sees TF
+                if self.tf is None:
+                    raise TransformError("no TF listener: the node is not configured")
                 matrix = self.tf.lookup(cloud.frame_id, labels.frame_id)
             except TransformError as exc:
                 detail = f"labels in {labels.frame_id!r}, cloud in {cloud.frame_id!r}: {exc}"
@@ -421,7 +411,7 @@ class AdaptationNode(ManagedNode):
             f"acknowledged frame seq={seq} stamp={stamp} ({len(boxes)} boxes, "
             f"{len(self.buffer)} buffered)"
         )
-        if self.manager.due(self.config["train_every_n"]):
+        if self.runs.due(self.config["train_every_n"]):
             try:
                 self._start("every_n")
             except AdaptationError as exc:  # e.g. no frame held out yet: retried next frame
@@ -431,8 +421,8 @@ class AdaptationNode(ManagedNode):
 
     def _start(self, trigger: str) -> tuple[str, str]:
         """Start a run: its version and what was logged about it."""
-        version = self.manager.start(trigger)
-        status = self.manager.status()
+        version = self.runs.start(trigger)
+        status = self.runs.status()
         parts = status.get("run_frames") or {}
         message = (
             f"started {version} ({trigger}): {parts.get('train')} frames to train, "
@@ -499,7 +489,7 @@ class AdaptationNode(ManagedNode):
 
     def status(self) -> dict[str, Any]:
         """Everything ``~/status`` reports (JSON-ready)."""
-        out = self.manager.status()
+        out = self.runs.status()
         counts = self.matcher.counts
         pending_clouds, pending_labels = self.matcher.pending()
         with self._lock:
@@ -516,7 +506,7 @@ class AdaptationNode(ManagedNode):
                 updates_published=self.updates_published,
                 val_fraction=self.config["val_fraction"],
                 metric=self.config["metric"],
-                base_checkpoint=str(self.manager.base_checkpoint),
+                base_checkpoint=str(self.runs.base_checkpoint),
             )
         last = out.get("last_run") or {}
         out["last_metrics"] = {

@@ -27,7 +27,6 @@ from typing import Any
 from urllib.parse import unquote, urlparse
 
 import numpy as np
-import torch
 from dadt_interfaces.msg import ModelUpdate
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
@@ -41,8 +40,12 @@ from vision_msgs.msg import Detection3DArray
 from visualization_msgs.msg import MarkerArray
 
 from dadt_ros.beams.mounting import HeightShiftedModel
+from dadt_ros.compute.options import BACKENDS, HELP, ComputeOptions, apply_compute_options
+from dadt_ros.compute.precision import PRECISIONS
+from dadt_ros.compute.threads import INFERENCE_CORES_MAX, inference_threads
 from dadt_ros.data.frame import Detections
 from dadt_ros.models.checkpoint import CheckpointError
+from dadt_ros.models.serving import serving_summary
 from dadt_ros.nodes.diagnostics import (
     DIAGNOSTICS_TOPIC,
     ArrivalClock,
@@ -117,7 +120,15 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         2_000_000,
         parameter_descriptor("Clouds with more points are rejected", int_range=(1, 100_000_000)),
     ),
-    "torch_threads": (1, parameter_descriptor("CPU threads torch may use", int_range=(1, 256))),
+    "precision": ("auto", parameter_descriptor(HELP["precision"], choices=PRECISIONS)),
+    "backend": ("auto", parameter_descriptor(HELP["backend"], choices=BACKENDS)),
+    "threads": (
+        0,
+        parameter_descriptor(
+            HELP["threads"] + f"; auto: up to {INFERENCE_CORES_MAX} of the cores it may use",
+            int_range=(0, 256),
+        ),
+    ),
     "z_shift": (
         0.0,
         parameter_descriptor(
@@ -204,6 +215,13 @@ class InferenceNode(ManagedNode):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
+    @property
+    def serving(self) -> ModelHolder:
+        """The model holder, for the callbacks that exist only while the node is configured."""
+        if self.holder is None:
+            raise CheckpointError("no model loaded: the node is not configured")
+        return self.holder
+
     def _checkpoint_path(self) -> Path:
         from dadt_ros.models.pretrained import default_checkpoint_path
 
@@ -215,7 +233,10 @@ class InferenceNode(ManagedNode):
     def _configure(self) -> None:
         choices = {"qos": CLOUD_QOS_NAMES, "intensity_mode": INTENSITY_MODES}
         check_choices(self.config, choices, InferenceConfigError)
-        torch.set_num_threads(int(self.config["torch_threads"]))
+        compute = ComputeOptions(
+            self.config["precision"], self.config["backend"], int(self.config["threads"])
+        )
+        self.get_logger().info(apply_compute_options(compute, inference_threads()))
         self.holder = ModelHolder.from_checkpoint(self.checkpoint_path)
         reliable = detections_qos()
         self.detections_pub = self.create_lifecycle_publisher(
@@ -388,7 +409,8 @@ class InferenceNode(ManagedNode):
         self.latency.add(time.monotonic() - frame.received_at)
 
     def _on_inference_error(self, exc: Exception) -> None:
-        if not self.worker.stopping and self.context.ok():  # else: shutting down mid-frame
+        stopping = self.worker is None or self.worker.stopping
+        if not stopping and self.context.ok():  # else: shutting down mid-frame
             self._last_error = f"{type(exc).__name__}: {exc}"
             self.get_logger().error(f"inference failed: {self._last_error}")
 
@@ -418,25 +440,25 @@ class InferenceNode(ManagedNode):
             return b""  # refused as "empty" by the holder
         parsed = urlparse(msg.uri)
         if parsed.scheme != "file":
-            raise self.holder.refuse("uri", f"cannot fetch {msg.uri!r}: only file:// URIs")
+            raise self.serving.refuse("uri", f"cannot fetch {msg.uri!r}: only file:// URIs")
         try:
             return Path(unquote(parsed.path)).read_bytes()
         except OSError as exc:
-            raise self.holder.refuse("uri", f"cannot read {msg.uri}: {exc}") from exc
+            raise self.serving.refuse("uri", f"cannot read {msg.uri}: {exc}") from exc
 
     def _apply_update(self, msg: ModelUpdate, received_at: float) -> None:
         version = msg.version or f"unnamed@{msg.header.stamp.sec}"
         try:
-            model, meta = self.holder.load_update(self._update_bytes(msg), msg.sha256 or None)
+            model, meta = self.serving.load_update(self._update_bytes(msg), msg.sha256 or None)
         except UpdateRefused as exc:
             self._refused_update = f"{version!r} ({exc.reason})"
             self.get_logger().error(
                 f"refused model update {version!r} ({exc.reason}); still serving "
-                f"{self.holder.current()[1]}: {exc}"
+                f"{self.serving.current()[1]}: {exc}"
             )
             return
         validated_s = time.monotonic() - received_at
-        record = self.holder.swap(model, version, meta, validated_s=validated_s)
+        record = self.serving.swap(model, version, meta, validated_s=validated_s)
         self._refused_update = ""
         self.get_logger().info(
             f"swapped model {record.previous_version} -> {version} "
@@ -446,9 +468,9 @@ class InferenceNode(ManagedNode):
     def _reload(self) -> str:
         data = self.checkpoint_path.read_bytes()
         started = time.monotonic()
-        model, meta = self.holder.load_update(data)
+        model, meta = self.serving.load_update(data)
         version = checkpoint_version(meta, self.checkpoint_path)
-        record = self.holder.swap(
+        record = self.serving.swap(
             model, version, meta, kind="reload", validated_s=time.monotonic() - started
         )
         return f"reloaded {self.checkpoint_path}: {record.previous_version} -> {version}"
@@ -473,7 +495,7 @@ class InferenceNode(ManagedNode):
 
     def _on_rollback(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         try:
-            record = self.holder.rollback()
+            record = self.serving.rollback()
             response.success = True
             response.message = f"rolled back {record.previous_version} -> {record.version}"
         except CheckpointError as exc:
@@ -510,6 +532,7 @@ class InferenceNode(ManagedNode):
                 "dropped_points": str(self.dropped_points),
                 "inference_errors": str(worker.errors),
                 "tf_unavailable": str(self.tf_unavailable),
+                "compute": serving_summary(holder.current()[0]),
             }
         values.update({f"rejected/{reason}": str(n) for reason, n in sorted(rejected.items())})
         values["updates_accepted"] = str(counts["accepted"])

@@ -161,7 +161,10 @@ class ManagedNode(LifecycleNode):
 
 def autostart(node: ManagedNode) -> str | None:
     """configure, then activate; why the first that fails failed (None when both succeed)."""
-    for name, trigger in (("configure", node.trigger_configure), ("activate", node.trigger_activate)):
+    for name, trigger in (
+        ("configure", node.trigger_configure),
+        ("activate", node.trigger_activate),
+    ):
         if trigger() != TransitionCallbackReturn.SUCCESS:
             return node.transition_error or f"{name} failed"
     return None
@@ -210,4 +213,3 @@ def run_managed(
             node.destroy_node()
         rclpy.try_shutdown()
     return code
-

@@ -12,7 +12,7 @@ import torch
 from dadt_ros.cli import main
 from dadt_ros.dadt.experiments import protocol as protocols
 from dadt_ros.dadt.experiments.cells import CellRunner, CellStore
-from dadt_ros.dadt.experiments.plans import figure_models, plan_lambdas, plan_table1
+from dadt_ros.dadt.experiments.plans import figure_models
 from dadt_ros.dadt.experiments.protocol import (
     Protocol,
     ProtocolError,
@@ -22,6 +22,8 @@ from dadt_ros.dadt.experiments.protocol import (
 )
 from dadt_ros.dadt.experiments.report import aggregate, compare
 from dadt_ros.dadt.experiments.runner import run_experiments, write_report
+from dadt_ros.dadt.experiments.studies.lambdas import plan as plan_lambdas
+from dadt_ros.dadt.experiments.studies.table1 import plan as plan_table1
 from dadt_ros.dadt.experiments.targets import real_split
 from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
 from dadt_ros.models.checkpoint import save_checkpoint
@@ -124,7 +126,7 @@ def test_quick_run_writes_every_experiments_cells(quick_run):
     assert full["reused_from"] == "table1__sim_waymo__dadt__n2__s0"
     # A->B starts from A's kept checkpoint and keeps its head; stage-2 semi used pseudo labels
     ab = cells["continual__sim_kitti__dadt_a_then_b__n2__s0"]["spec"]
-    assert ab["init"] == "continual__sim_waymo__dadt_ema__n2__s0" and ab["new_head"] is False
+    assert ab["init"] == "continual__sim_waymo__dadt_ema__n2__s0" and ab["head"] == "keep"
     semi = cells["semi__sim_kitti__dadt_pseudo__n2__s0"]
     assert semi["train"]["pseudo_frames"] == 1 and semi["pseudo"]["threshold"] == 0.6
     assert cells["real__real_kitti__vanilla__n2__s0"]["eval"]["real_kitti"]["fov_only"]

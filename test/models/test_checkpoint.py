@@ -4,7 +4,13 @@ import zipfile
 import pytest
 import torch
 
-from dadt_ros.models import CheckpointError, build_detector, load_checkpoint, save_checkpoint
+from dadt_ros.models import (
+    CheckpointError,
+    build_detector,
+    load_checkpoint,
+    pretrained,
+    save_checkpoint,
+)
 from dadt_ros.models.checkpoint import read_checkpoint
 from dadt_ros.train.synthetic import synthetic_frames, tiny_model_config
 
@@ -132,3 +138,11 @@ def test_save_refuses_values_weights_only_loading_could_not_restore(tmp_path):
             sensor="x",
             data_summary={},
         )
+
+
+def test_missing_shipped_checkpoint_says_how_to_make_it(monkeypatch):
+    monkeypatch.setattr(pretrained, "SHIPPED_CHECKPOINT", "no_such_model.pt")
+    with pytest.raises(
+        FileNotFoundError, match="shipped model .*no_such_model.pt is missing.*dadt pretrain"
+    ):
+        pretrained.default_checkpoint_path()
