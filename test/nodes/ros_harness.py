@@ -290,3 +290,12 @@ def call_service(node: Any, srv_type: type, name: str, request: Any, timeout: fl
         return future.result()
     finally:
         node.destroy_client(client)
+
+
+def namespaced_node(module: str, namespace: str, *params: str) -> list[str]:
+    """The argv of node ``module`` in ``namespace`` (its names out of reach of another test on
+    the same ROS_DOMAIN_ID) with ``-p`` for each of ``params`` ("name:=value")."""
+    args = ["--ros-args", "-r", f"__ns:={namespace}"]
+    for param in params:
+        args += ["-p", param]
+    return node_command(module, *args)

@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("rclpy")
 
 from adaptation_data import sensor_frames, tiny_checkpoint  # noqa: E402
-from ros_harness import collecting, node_command, ros_process, scaled  # noqa: E402
+from ros_harness import collecting, namespaced_node, ros_process, scaled  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from dadt_ros.runtime.adaptation import AdaptationBuffer, with_ring_column  # noqa: E402
@@ -56,12 +56,11 @@ def test_a_goal_reports_feedback_and_a_second_one_is_cancelled(ros_domain, tmp_p
         "source_beams:=32",
         "worker_nice:=0",
     ]
-    args = ["--ros-args", "-r", f"__ns:={NS}"]
-    for param in params:
-        args += ["-p", param]
     with (
         collecting({STATUS: String}) as collector,
-        ros_process(node_command("adaptation_node", *args), ready="ready:", ready_timeout=60),
+        ros_process(
+            namespaced_node("adaptation_node", NS, *params), ready="ready:", ready_timeout=60
+        ),
     ):
         client = ActionClient(collector.node, Adapt, ACTION)
         assert client.wait_for_server(timeout_sec=scaled(20)), "no Adapt action server"

@@ -17,7 +17,7 @@ from adaptation_data import tiny_checkpoint  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from lifecycle_msgs.msg import State, Transition  # noqa: E402
 from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
-from ros_harness import call_service, collecting, node_command, ros_process, scaled  # noqa: E402
+from ros_harness import call_service, collecting, namespaced_node, ros_process, scaled  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 from vision_msgs.msg import Detection3DArray  # noqa: E402
 
@@ -34,10 +34,7 @@ NS = f"/lifecycle_test_{os.getpid()}"
 
 
 def managed_argv(module: str, *params: str) -> list[str]:
-    args = ["--ros-args", "-r", f"__ns:={NS}", "-p", "autostart:=false", "-p", "qos:=reliable"]
-    for param in params:
-        args += ["-p", param]
-    return node_command(module, *args)
+    return namespaced_node(module, NS, "autostart:=false", "qos:=reliable", *params)
 
 
 def state_of(collector, node: str) -> int:

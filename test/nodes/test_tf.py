@@ -18,7 +18,7 @@ pytest.importorskip("tf2_msgs")
 
 from adaptation_data import PERIOD_NS, START_NS, sensor_frames, tiny_checkpoint  # noqa: E402
 from geometry_msgs.msg import TransformStamped  # noqa: E402
-from ros_harness import call_service, collecting, node_command, ros_process, scaled  # noqa: E402
+from ros_harness import call_service, collecting, namespaced_node, ros_process, scaled  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -83,13 +83,12 @@ def test_labels_in_base_link_are_transformed_buffered_in_the_cloud_frame_and_tra
         "source_beams:=32",
         "worker_nice:=0",
     ]
-    args = ["--ros-args", "-r", f"__ns:={NS}"]
-    for param in params:
-        args += ["-p", param]
     to_base = velodyne_in_base_link()
     with (
         collecting({STATUS: String}) as collector,
-        ros_process(node_command("adaptation_node", *args), ready="ready:", ready_timeout=60),
+        ros_process(
+            namespaced_node("adaptation_node", NS, *params), ready="ready:", ready_timeout=60
+        ),
     ):
         node = collector.node
         clouds = node.create_publisher(PointCloud2, f"{NS}/points", 10)
@@ -160,19 +159,17 @@ def test_detections_in_target_frame_with_the_mount_height_from_tf(ros_domain, tm
     mount.header.frame_id, mount.child_frame_id = "base_link", "lidar"
     mount.transform.translation.x, mount.transform.translation.z = 1.0, 2.1
     mount.transform.rotation.z, mount.transform.rotation.w = math.sin(yaw / 2), math.cos(yaw / 2)
-    args = ["--ros-args", "-r", f"__ns:={NS}"]
-    for param in (
+    params = (
         f"checkpoint:={checkpoint}",
         "qos:=reliable",
         "score_threshold:=0.0",
         "target_frame:=base_link",
         "ground_frame:=base_link",
-    ):
-        args += ["-p", param]
+    )
     detections = f"{NS}/detections"
     with (
         collecting({detections: Detection3DArray}) as collector,
-        ros_process(node_command("inference_node", *args), ready="ready: serving") as node,
+        ros_process(namespaced_node("inference_node", NS, *params), ready="ready: serving") as node,
     ):
         tf_static = collector.node.create_publisher(TFMessage, "/tf_static", _tf_static_qos())
         tf_static.publish(TFMessage(transforms=[mount]))
