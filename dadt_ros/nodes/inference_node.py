@@ -15,6 +15,7 @@ config/inference_node.yaml -p checkpoint:=model.pt``.
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 import threading
 import time
@@ -175,6 +176,18 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         ),
     ),
 }
+
+
+def swap_entry(record: SwapRecord) -> dict[str, Any]:
+    """One model change as the ``swaps_json`` diagnostic lists it."""
+    gap_ms = None if record.gap_s is None else round(1e3 * record.gap_s, 1)
+    return {
+        "from": record.previous_version,
+        "to": record.version,
+        "kind": record.kind,
+        "validated_ms": round(1e3 * record.validated_s),
+        "gap_ms": gap_ms,
+    }
 
 
 class InferenceNode(ManagedNode):
@@ -546,6 +559,8 @@ class InferenceNode(ManagedNode):
         rate = self.arrivals.rate_hz()
         values["input_rate_hz"] = "" if rate is None else f"{rate:.2f}"
         values["lifecycle_active"] = str(self.active).lower()
+        # Every model change, in order, for tools that report them (dadt bringup).
+        values["swaps_json"] = json.dumps([swap_entry(r) for r in holder.swaps])
         return values
 
     def _facts(self, values: dict[str, str]) -> InferenceFacts:

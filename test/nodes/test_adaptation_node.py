@@ -20,7 +20,14 @@ pytest.importorskip("rclpy")
 from adaptation_data import PERIOD_NS, START_NS, sensor_frames, tiny_checkpoint  # noqa: E402
 from dadt_interfaces.msg import ModelUpdate  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_harness import Collector, collecting, node_command, ros_process, scaled  # noqa: E402
+from ros_harness import (  # noqa: E402
+    Collector,
+    collecting,
+    node_command,
+    ros_process,
+    scaled,
+    tool_command,
+)
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -146,7 +153,7 @@ def test_adaptation_cycle_publishes_an_update_that_the_detector_swaps_in(
     ):
         wait_for_subscribers(collector, {"/points": 2, "/labels": 1})
         with ros_process(
-            node_command(
+            tool_command(
                 "replay",
                 str(labelled_bag),
                 "--rate",
@@ -241,7 +248,7 @@ def test_kill_9_mid_run_keeps_every_acknowledged_frame(ros_domain, tmp_path, che
         ) as adaptation:
             wait_for_subscribers(collector, {"/points": 1, "/labels": 1})
             with ros_process(
-                node_command("replay", str(bag), "--rate", "0.4", "--wait-subscribers", "1"),
+                tool_command("replay", str(bag), "--rate", "0.4", "--wait-subscribers", "1"),
                 ready="replaying",
                 expect_code=None,
             ):
