@@ -18,7 +18,7 @@ from dadt_ros.paths import REPO_DIR
 VENV_BIN = Path(sys.executable).parent
 COLCON = shutil.which("colcon", path=f"{VENV_BIN}{os.pathsep}{os.environ.get('PATH', '')}")
 BASE_PATHS = ["--base-paths", "src", "src/*/interfaces"]  # the documented workspace form
-PACKAGES = {"dadt_interfaces", "vision_msgs", "dadt_ros"}
+PACKAGES = {"dadt_interfaces", "vision_msgs", "tf2_msgs", "dadt_ros"}
 SCALE = float(os.environ.get("DADT_TEST_TIMEOUT_SCALE", "3"))
 
 pytestmark = pytest.mark.skipif(
