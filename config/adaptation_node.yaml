@@ -15,6 +15,9 @@
     # Frame the labels must be in ("" = any). Labels in another frame than their cloud's are
     # moved into the cloud's with TF (/tf_static, /tf); without a transform they are rejected.
     frame_id: ""
+    # TF frame whose z = 0 is the road (base_footprint): set, a run whose target_mount_height is
+    # 0 takes the clouds' frame's height in it from TF (else it is estimated from the clouds).
+    ground_frame: ""
     # Managed (lifecycle) node: true configures and activates at start; false waits unconfigured.
     autostart: true
     # Intensity scaling to the model's 0..1, as the inference node's: unit, byte, tanh.

@@ -16,6 +16,7 @@ config/adaptation_node.yaml -p checkpoint:=model.pt``.
 from __future__ import annotations
 
 import array
+import dataclasses
 import hashlib
 import json
 import sys
@@ -98,6 +99,13 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         parameter_descriptor(
             "Frame labels must be in ('' = any); labels in another frame than their cloud's are "
             "moved into the cloud's with TF"
+        ),
+    ),
+    "ground_frame": (
+        "",
+        parameter_descriptor(
+            "TF frame whose z = 0 is the road (base_footprint): set, a run whose "
+            "target_mount_height is 0 takes the clouds' frame's height in it from TF"
         ),
     ),
     "intensity_mode": (
@@ -214,6 +222,7 @@ class AdaptationNode(ManagedNode):
         self.update_pub: Any = None
         self.action: AdaptActionServer | None = None
         self.tf: TfListener | None = None
+        self._cloud_frame = ""  # of the last buffered frame, for the mount height from TF
         self.status_pub = self.create_publisher(String, "~/status", _status_qos())
         # Diagnostics run in every state: an unconfigured node reports that it has no model.
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
@@ -402,6 +411,7 @@ class AdaptationNode(ManagedNode):
             stamp_ns=stamp,
         )
         seq = self.buffer.add(with_ring_column(frame))
+        self._cloud_frame = cloud.frame_id
         self._buffered_stamps.add(stamp)
         if len(self._buffered_stamps) > 2 * self.buffer.capacity:
             self._buffered_stamps = set(self.buffer.stamps())
@@ -419,8 +429,27 @@ class AdaptationNode(ManagedNode):
 
     # --------------------------------------------------------------------- runs
 
+    def _mount_height_from_tf(self) -> None:
+        """With ground_frame set and target_mount_height 0 (estimate), the next run's mount
+        height is the clouds' frame's height above the road from TF, where TF knows it."""
+        ground, manager = self.config["ground_frame"], self.runs
+        if not ground or self.config["target_mount_height"] or not self._cloud_frame:
+            return
+        try:
+            if self.tf is None:
+                raise TransformError("no TF listener: the node is not configured")
+            height = float(self.tf.lookup(ground, self._cloud_frame)[2, 3])
+        except TransformError as exc:
+            self._warn_throttled("tf", f"mount height estimated from the clouds, not TF: {exc}")
+            return
+        manager.config = dataclasses.replace(manager.config, target_mount_height=height)
+        self.get_logger().info(
+            f"target_mount_height {height:.3f} m from TF ({ground} -> {self._cloud_frame})"
+        )
+
     def _start(self, trigger: str) -> tuple[str, str]:
         """Start a run: its version and what was logged about it."""
+        self._mount_height_from_tf()
         version = self.runs.start(trigger)
         status = self.runs.status()
         parts = status.get("run_frames") or {}

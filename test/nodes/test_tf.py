@@ -1,6 +1,7 @@
 """TF in the nodes: labels published in base_link are moved into their cloud's frame with the
 static base_link -> velodyne transform from /tf_static (latched), buffered in the cloud's frame
-and trained on; labels that arrive before any transform are rejected and counted."""
+and trained on (the run's mount height from the same transform); labels that arrive before any
+transform are rejected and counted. Detections in a target_frame, z_shift from the mount."""
 
 from __future__ import annotations
 
@@ -82,13 +83,14 @@ def test_labels_in_base_link_are_transformed_buffered_in_the_cloud_frame_and_tra
         "validations:=1",
         "source_beams:=32",
         "worker_nice:=0",
+        "ground_frame:=base_link",  # the run's mount height from TF
     ]
     to_base = velodyne_in_base_link()
     with (
         collecting({STATUS: String}) as collector,
         ros_process(
             namespaced_node("adaptation_node", NS, *params), ready="ready:", ready_timeout=60
-        ),
+        ) as adaptation,
     ):
         node = collector.node
         clouds = node.create_publisher(PointCloud2, f"{NS}/points", 10)
@@ -130,6 +132,7 @@ def test_labels_in_base_link_are_transformed_buffered_in_the_cloud_frame_and_tra
         assert answer.success, answer.message
         status = wait_status(collector, lambda s: (s.get("last_run") or {}).get("status"), 180)
     assert status["last_run"]["status"] in ("accepted", "rejected"), status["last_run"]
+    assert "target_mount_height 1.800 m from TF (base_link -> velodyne)" in adaptation.output()
 
 
 def test_detections_in_target_frame_with_the_mount_height_from_tf(ros_domain, tmp_path: Path):
