@@ -14,6 +14,7 @@ config/inference_node.yaml -p checkpoint:=model.pt``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import threading
@@ -27,14 +28,12 @@ from typing import Any
 from urllib.parse import unquote, urlparse
 
 import numpy as np
-import rclpy
 from dadt_interfaces.msg import ModelUpdate
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
@@ -48,10 +47,24 @@ from dadt_ros.compute.threads import INFERENCE_CORES_MAX, inference_threads
 from dadt_ros.data.frame import Detections
 from dadt_ros.models.checkpoint import CheckpointError
 from dadt_ros.models.serving import serving_summary
-from dadt_ros.nodes.lifecycle import parameter_descriptor
+from dadt_ros.nodes.diagnostics import (
+    DIAGNOSTICS_TOPIC,
+    ArrivalClock,
+    InferenceFacts,
+    diagnostic_array,
+    inference_findings,
+)
+from dadt_ros.nodes.lifecycle import (
+    ManagedNode,
+    check_choices,
+    declare_autostart,
+    parameter_descriptor,
+    run_managed,
+)
 from dadt_ros.nodes.markers import detections_to_markers
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
 from dadt_ros.nodes.ros_cloud import detections_to_ros, stamp_to_ns
+from dadt_ros.nodes.transforms import TfListener, TransformError, transform_boxes
 from dadt_ros.pointcloud import PointCloudError, cloud_to_xyzi
 from dadt_ros.runtime.latency import LatencyStats
 from dadt_ros.runtime.latest_slot import LatestSlot
@@ -64,8 +77,15 @@ from dadt_ros.runtime.model_holder import (
     checkpoint_version,
     normalise_intensity,
 )
+from dadt_ros.sim.profiles import PROFILES
 
 NODE_NAME = "dadt_inference"
+# Relative names: they resolve in the node's namespace (__ns:=/robot1 gives /robot1/points) and
+# are moved with remapping (-r points:=/lidar/front), as ROS users expect.
+POINTS_TOPIC = "points"
+DETECTIONS_TOPIC = "detections"
+MARKERS_TOPIC = "markers"
+UPDATE_TOPIC = "model_update"
 DIAGNOSTICS_PERIOD_S = 1.0
 WARNING_PERIOD_S = 5.0  # at most one warning per rejection reason this often
 RELOAD_TIMEOUT_S = 120.0
@@ -93,10 +113,6 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         0.3,
         parameter_descriptor("Minimum detection score", float_range=(0.0, 1.0), read_only=False),
     ),
-    "input_topic": ("/points", parameter_descriptor("sensor_msgs/PointCloud2 input")),
-    "detections_topic": ("/dadt/detections", parameter_descriptor("vision_msgs/Detection3DArray output")),
-    "markers_topic": ("/dadt/markers", parameter_descriptor("visualization_msgs/MarkerArray output")),
-    "update_topic": ("/dadt/model_update", parameter_descriptor("dadt_interfaces/ModelUpdate input")),
     "qos": (
         "sensor_data",
         parameter_descriptor("QoS of the input cloud subscription", choices=CLOUD_QOS_NAMES),
@@ -123,11 +139,40 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
             float_range=(-5.0, 5.0),
         ),
     ),
-    "frame_id_override": ("", parameter_descriptor("frame_id of the outputs; '' keeps the cloud's")),
+    "target_frame": (
+        "",
+        parameter_descriptor(
+            "TF frame of the published detections and markers; '' = each cloud's own"
+        ),
+    ),
+    "ground_frame": (
+        "",
+        parameter_descriptor(
+            "TF frame whose z = 0 is the road (base_footprint; base_link where it lies on the "
+            "ground). Set: z_shift is the cloud frame's height in it minus the model's sensor's, "
+            "from TF; '' = the z_shift parameter"
+        ),
+    ),
     "intensity_mode": (
         "unit",
         parameter_descriptor(
             "Intensity scaling: unit (0..1 as is), byte (/255), tanh", choices=INTENSITY_MODES
+        ),
+    ),
+    "expected_rate_hz": (
+        0.0,
+        parameter_descriptor(
+            "Diagnostics warn when fewer clouds than this arrive per second; 0 = not checked",
+            float_range=(0.0, 1000.0),
+            read_only=False,
+        ),
+    ),
+    "latency_budget_ms": (
+        0.0,
+        parameter_descriptor(
+            "Diagnostics warn when p95 cloud-to-detections latency exceeds this; 0 = not checked",
+            float_range=(0.0, 1e5),
+            read_only=False,
         ),
     ),
 }
@@ -145,26 +190,24 @@ def swap_entry(record: SwapRecord) -> dict[str, Any]:
     }
 
 
-class InferenceNode(Node):
-    """See the module docstring. :meth:`close` stops the threads; call it before destroying."""
+class InferenceNode(ManagedNode):
+    """See the module docstring. A managed node: ``configure`` checks the parameters and loads
+    the model, ``activate`` subscribes (publishers send only while active), ``deactivate``
+    unsubscribes, ``cleanup`` and ``shutdown`` stop the threads and drop the model.
+    :meth:`close` does what ``shutdown`` does; call it before destroying the node."""
+
+    CONFIGURE_ERRORS = (InferenceConfigError, CheckpointError, OSError)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         for name, (default, descriptor) in PARAMETERS.items():
             self.declare_parameter(name, default, descriptor)
+        declare_autostart(self)
         self.config = {name: self.get_parameter(name).value for name in PARAMETERS}
-        for name, choices in (("qos", CLOUD_QOS_NAMES), ("intensity_mode", INTENSITY_MODES)):
-            if self.config[name] not in choices:
-                raise InferenceConfigError(
-                    f"parameter {name} is {self.config[name]!r}; choose one of {', '.join(choices)}"
-                )
-        compute = ComputeOptions(
-            self.config["precision"], self.config["backend"], int(self.config["threads"])
-        )
-        self.get_logger().info(apply_compute_options(compute, inference_threads()))
-
         self.checkpoint_path = self._checkpoint_path()
-        self.holder = ModelHolder.from_checkpoint(self.checkpoint_path)
+        self.holder: ModelHolder | None = None
+        self.worker: InferenceWorker | None = None
+        self._loader: threading.Thread | None = None
         self.latency = LatencyStats()
         self.slot = LatestSlot()
         self.dropped_points = 0
@@ -172,27 +215,57 @@ class InferenceNode(Node):
         self._counts_lock = threading.Lock()
         self._warned_at: dict[str, float] = {}
         self._jobs: Queue = Queue()
-
-        reliable = detections_qos()
-        self.detections_pub = self.create_publisher(
-            Detection3DArray, self.config["detections_topic"], reliable
-        )
-        self.markers_pub = self.create_publisher(
-            MarkerArray, self.config["markers_topic"], reliable
-        )
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(
-            PointCloud2, self.config["input_topic"], self._on_cloud, cloud_qos(self.config["qos"])
-        )
-        self.create_subscription(
-            ModelUpdate, self.config["update_topic"], self._on_update, model_update_qos()
-        )
-        # Own group: a reload waits for the loader without holding up cloud callbacks.
-        services = MutuallyExclusiveCallbackGroup()
-        self.create_service(Trigger, "~/reload", self._on_reload, callback_group=services)
-        self.create_service(Trigger, "~/rollback", self._on_rollback, callback_group=services)
+        self.arrivals = ArrivalClock()
+        self._errors_reported = 0
+        self._last_error = ""
+        self._refused_update = ""  # the last update's refusal; cleared by the next swap
+        self.tf: TfListener | None = None
+        self.tf_unavailable = 0  # lookups that failed (outputs kept in the cloud's frame)
+        self._mount_heights: dict[str, float] = {}
+        self._configured_publishers: list[Any] = []
+        self._configured_services: list[Any] = []
+        # Diagnostics run in every state: an unconfigured node reports that it has no model.
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
+    @property
+    def serving(self) -> ModelHolder:
+        """The model holder, for the callbacks that exist only while the node is configured."""
+        if self.holder is None:
+            raise CheckpointError("no model loaded: the node is not configured")
+        return self.holder
+
+    def _checkpoint_path(self) -> Path:
+        from dadt_ros.models.pretrained import default_checkpoint_path
+
+        named = str(self.config["checkpoint"])
+        return Path(named).expanduser() if named else default_checkpoint_path()
+
+    # --------------------------------------------------------------------- lifecycle
+
+    def _configure(self) -> None:
+        choices = {"qos": CLOUD_QOS_NAMES, "intensity_mode": INTENSITY_MODES}
+        check_choices(self.config, choices, InferenceConfigError)
+        compute = ComputeOptions(
+            self.config["precision"], self.config["backend"], int(self.config["threads"])
+        )
+        self.get_logger().info(apply_compute_options(compute, inference_threads()))
+        self.holder = ModelHolder.from_checkpoint(self.checkpoint_path)
+        reliable = detections_qos()
+        self.detections_pub = self.create_lifecycle_publisher(
+            Detection3DArray, DETECTIONS_TOPIC, reliable
+        )
+        self.markers_pub = self.create_lifecycle_publisher(MarkerArray, MARKERS_TOPIC, reliable)
+        self._configured_publishers = [self.detections_pub, self.markers_pub]
+        # Own group: a reload waits for the loader without holding up cloud callbacks.
+        services = MutuallyExclusiveCallbackGroup()
+        self._configured_services = [
+            self.create_service(Trigger, "~/reload", self._on_reload, callback_group=services),
+            self.create_service(Trigger, "~/rollback", self._on_rollback, callback_group=services),
+        ]
+        if self.config["target_frame"] or self.config["ground_frame"]:
+            self.tf = TfListener(self)
+        self.slot = LatestSlot()
         self.worker = InferenceWorker(
             self.holder,
             self.slot,
@@ -201,26 +274,48 @@ class InferenceNode(Node):
             on_error=self._on_inference_error,
             on_new_model=self._on_new_model,
         )
+        self._jobs = Queue()
         self._loader = threading.Thread(target=self._load, name="model-loader", daemon=True)
         self.worker.start()
         self._loader.start()
+        self.get_logger().info(f"configured: {self.holder.current()[1]} from {self.checkpoint_path}")
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        assert self.holder is not None  # the state machine activates configured nodes only
+        self.active_subscriptions = [
+            self.create_subscription(
+                PointCloud2, POINTS_TOPIC, self._on_cloud, cloud_qos(self.config["qos"])
+            ),
+            self.create_subscription(ModelUpdate, UPDATE_TOPIC, self._on_update, model_update_qos()),
+        ]
+        self.arrivals.restart()
+        self.active = True
+        result = super().on_activate(state)
         self.get_logger().info(
             f"ready: serving {self.holder.current()[1]} from {self.checkpoint_path}; "
-            f"{self.config['input_topic']} ({self.config['qos']}) -> "
-            f"{self.config['detections_topic']}"
+            f"{self.resolve_topic_name(POINTS_TOPIC)} ({self.config['qos']}) -> "
+            f"{self.resolve_topic_name(DETECTIONS_TOPIC)}"
         )
+        return result
 
-    def _checkpoint_path(self) -> Path:
-        from dadt_ros.models.pretrained import default_checkpoint_path
-
-        named = str(self.config["checkpoint"])
-        return Path(named).expanduser() if named else default_checkpoint_path()
-
-    def close(self) -> None:
-        """Stop the worker and loader threads (waits for a frame in progress)."""
-        self.worker.stop()
-        self._jobs.put(None)
-        self._loader.join(10.0)
+    def _release(self) -> None:
+        """Stop the worker and loader threads (waits for a frame in progress) and drop the
+        model, publishers and services; whatever configure made so far."""
+        if self.worker is not None:
+            self.worker.stop()
+        if self._loader is not None:
+            self._jobs.put(None)
+            self._loader.join(10.0)
+        self.worker = self._loader = None
+        for publisher in self._configured_publishers:
+            self.destroy_lifecycle_publisher(publisher)
+        for service in self._configured_services:
+            self.destroy_service(service)
+        self._configured_publishers, self._configured_services = [], []
+        if self.tf is not None:
+            self.tf.destroy()
+        self.tf, self.holder = None, None
+        self._mount_heights = {}
 
     # --------------------------------------------------------------------- clouds
 
@@ -235,6 +330,7 @@ class InferenceNode(Node):
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         received_at = time.monotonic()
+        self.arrivals.add(received_at)  # rejected clouds count too: the input is not stale
         # Count from the header first: a huge cloud is refused before its payload is touched.
         num_points = int(msg.height) * int(msg.width)
         if num_points > self.config["max_points"]:
@@ -259,17 +355,63 @@ class InferenceNode(Node):
         normalise_intensity(points, self.config["intensity_mode"])
         self.slot.put(CloudFrame(msg.header, points, received_at))
 
+    def _tf_failed(self, what: str, exc: Exception) -> None:
+        with self._counts_lock:
+            self.tf_unavailable += 1
+        now = time.monotonic()
+        if now - self._warned_at.get("tf", -WARNING_PERIOD_S) >= WARNING_PERIOD_S:
+            self._warned_at["tf"] = now
+            self.get_logger().warning(f"{what}: {exc}")
+
+    def _z_shift(self, cloud_frame: str) -> float:
+        """The z_shift parameter, or with ground_frame set the mount height from TF minus the
+        model's sensor's (cached per frame: mounts are static)."""
+        ground = self.config["ground_frame"]
+        if not ground or self.tf is None:
+            return float(self.config["z_shift"])
+        meta = self.holder.current_meta if self.holder is not None else None
+        sensor = PROFILES.get(str(meta.sensor).lower()) if meta is not None else None
+        if sensor is None:
+            self._tf_failed("no z_shift from TF", ValueError("the model's sensor has no profile"))
+            return float(self.config["z_shift"])
+        if cloud_frame not in self._mount_heights:
+            try:
+                height = float(self.tf.lookup(ground, cloud_frame)[2, 3])
+            except TransformError as exc:
+                self._tf_failed(f"no mount height of {cloud_frame!r} yet; z_shift parameter", exc)
+                return float(self.config["z_shift"])
+            self._mount_heights[cloud_frame] = height
+            self.get_logger().info(
+                f"{cloud_frame} is {height:.3f} m above {ground}: z_shift "
+                f"{height - sensor.mount_height:+.3f} for {sensor.name}"
+            )
+        return self._mount_heights[cloud_frame] - sensor.mount_height
+
     def _infer(self, model: Any, frame: CloudFrame) -> Detections:
         threshold = float(self.get_parameter("score_threshold").value)
-        if self.config["z_shift"]:
-            model = HeightShiftedModel(model, self.config["z_shift"])
+        z_shift = self._z_shift(frame.header.frame_id)
+        if z_shift:
+            model = HeightShiftedModel(model, z_shift)
         return model.predict([frame.points], threshold)[0]
 
-    def _publish(self, frame: CloudFrame, detections: Detections, version: str) -> None:
-        header = Header(
-            stamp=frame.header.stamp,
-            frame_id=self.config["frame_id_override"] or frame.header.frame_id,
+    def _in_target_frame(self, frame_id: str, detections: Detections) -> tuple[str, Detections]:
+        """``detections`` moved to target_frame; kept in the cloud's frame (and counted) while
+        TF cannot link the two."""
+        target = self.config["target_frame"]
+        if not target or target == frame_id or self.tf is None:
+            return frame_id, detections
+        try:
+            matrix = self.tf.lookup(target, frame_id)
+        except TransformError as exc:
+            self._tf_failed(f"detections stay in {frame_id!r}", exc)
+            return frame_id, detections
+        return target, dataclasses.replace(
+            detections, boxes=transform_boxes(detections.boxes, matrix)
         )
+
+    def _publish(self, frame: CloudFrame, detections: Detections, version: str) -> None:
+        frame_id, detections = self._in_target_frame(frame.header.frame_id, detections)
+        header = Header(stamp=frame.header.stamp, frame_id=frame_id)
         self.detections_pub.publish(
             detections_to_ros(
                 detections, stamp_ns=stamp_to_ns(header.stamp), frame_id=header.frame_id
@@ -280,8 +422,10 @@ class InferenceNode(Node):
         self.latency.add(time.monotonic() - frame.received_at)
 
     def _on_inference_error(self, exc: Exception) -> None:
-        if not self.worker.stopping and self.context.ok():  # else: shutting down mid-frame
-            self.get_logger().error(f"inference failed: {type(exc).__name__}: {exc}")
+        stopping = self.worker is None or self.worker.stopping
+        if not stopping and self.context.ok():  # else: shutting down mid-frame
+            self._last_error = f"{type(exc).__name__}: {exc}"
+            self.get_logger().error(f"inference failed: {self._last_error}")
 
     def _on_new_model(self, record: SwapRecord) -> None:
         self.get_logger().info(
@@ -309,24 +453,26 @@ class InferenceNode(Node):
             return b""  # refused as "empty" by the holder
         parsed = urlparse(msg.uri)
         if parsed.scheme != "file":
-            raise self.holder.refuse("uri", f"cannot fetch {msg.uri!r}: only file:// URIs")
+            raise self.serving.refuse("uri", f"cannot fetch {msg.uri!r}: only file:// URIs")
         try:
             return Path(unquote(parsed.path)).read_bytes()
         except OSError as exc:
-            raise self.holder.refuse("uri", f"cannot read {msg.uri}: {exc}") from exc
+            raise self.serving.refuse("uri", f"cannot read {msg.uri}: {exc}") from exc
 
     def _apply_update(self, msg: ModelUpdate, received_at: float) -> None:
         version = msg.version or f"unnamed@{msg.header.stamp.sec}"
         try:
-            model, meta = self.holder.load_update(self._update_bytes(msg), msg.sha256 or None)
+            model, meta = self.serving.load_update(self._update_bytes(msg), msg.sha256 or None)
         except UpdateRefused as exc:
+            self._refused_update = f"{version!r} ({exc.reason})"
             self.get_logger().error(
                 f"refused model update {version!r} ({exc.reason}); still serving "
-                f"{self.holder.current()[1]}: {exc}"
+                f"{self.serving.current()[1]}: {exc}"
             )
             return
         validated_s = time.monotonic() - received_at
-        record = self.holder.swap(model, version, meta, validated_s=validated_s)
+        record = self.serving.swap(model, version, meta, validated_s=validated_s)
+        self._refused_update = ""
         self.get_logger().info(
             f"swapped model {record.previous_version} -> {version} "
             f"(validated in {1e3 * validated_s:.0f} ms)"
@@ -335,9 +481,9 @@ class InferenceNode(Node):
     def _reload(self) -> str:
         data = self.checkpoint_path.read_bytes()
         started = time.monotonic()
-        model, meta = self.holder.load_update(data)
+        model, meta = self.serving.load_update(data)
         version = checkpoint_version(meta, self.checkpoint_path)
-        record = self.holder.swap(
+        record = self.serving.swap(
             model, version, meta, kind="reload", validated_s=time.monotonic() - started
         )
         return f"reloaded {self.checkpoint_path}: {record.previous_version} -> {version}"
@@ -362,7 +508,7 @@ class InferenceNode(Node):
 
     def _on_rollback(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         try:
-            record = self.holder.rollback()
+            record = self.serving.rollback()
             response.success = True
             response.message = f"rolled back {record.previous_version} -> {record.version}"
         except CheckpointError as exc:
@@ -380,21 +526,26 @@ class InferenceNode(Node):
     # --------------------------------------------------------------------- diagnostics
 
     def diagnostic_values(self) -> dict[str, str]:
-        """Everything :meth:`_publish_diagnostics` reports, as strings."""
+        """Everything :meth:`_publish_diagnostics` reports, as strings ("model_version" is ""
+        while no model is loaded)."""
+        holder, worker = self.holder, self.worker  # a transition may clear them meanwhile
+        if holder is None or worker is None:
+            return {"model_version": "", "lifecycle_active": "false"}
         latency = self.latency.percentiles_ms()
-        counts = self.holder.counts()
+        counts = holder.counts()
         with self._counts_lock:
             rejected = dict(self.rejected)
             values = {
-                "model_version": self.holder.current()[1],
+                "model_version": holder.current()[1],
                 "latency_p50_ms": f"{latency['p50_ms']:.2f}",
                 "latency_p95_ms": f"{latency['p95_ms']:.2f}",
-                "processed": str(self.worker.processed),
+                "processed": str(worker.processed),
                 "skipped": str(self.slot.skipped),
                 "rejected": str(sum(rejected.values())),
                 "dropped_points": str(self.dropped_points),
-                "inference_errors": str(self.worker.errors),
-                "compute": serving_summary(self.holder.current()[0]),
+                "inference_errors": str(worker.errors),
+                "tf_unavailable": str(self.tf_unavailable),
+                "compute": serving_summary(holder.current()[0]),
             }
         values.update({f"rejected/{reason}": str(n) for reason, n in sorted(rejected.items())})
         values["updates_accepted"] = str(counts["accepted"])
@@ -402,47 +553,48 @@ class InferenceNode(Node):
         values.update(
             {f"updates_refused/{reason}": str(n) for reason, n in sorted(counts["refused"].items())}
         )
-        gaps = [r.gap_s for r in self.holder.swaps if r.gap_s is not None]
+        gaps = [r.gap_s for r in holder.swaps if r.gap_s is not None]
         values["swaps"] = str(counts["swaps"])
         values["swap_gaps_ms"] = ",".join(f"{1e3 * g:.1f}" for g in gaps)
+        rate = self.arrivals.rate_hz()
+        values["input_rate_hz"] = "" if rate is None else f"{rate:.2f}"
+        values["lifecycle_active"] = str(self.active).lower()
         # Every model change, in order, for tools that report them (dadt bringup).
-        values["swaps_json"] = json.dumps([swap_entry(r) for r in self.holder.swaps])
+        values["swaps_json"] = json.dumps([swap_entry(r) for r in holder.swaps])
         return values
+
+    def _facts(self, values: dict[str, str]) -> InferenceFacts:
+        errors = int(values.get("inference_errors", self._errors_reported))
+        new_errors, self._errors_reported = max(0, errors - self._errors_reported), errors
+        return InferenceFacts(
+            model_loaded=bool(values["model_version"]),
+            active=self.active,
+            silence_s=self.arrivals.silence_s(),
+            rate_hz=self.arrivals.rate_hz(),
+            expected_rate_hz=float(self.get_parameter("expected_rate_hz").value),
+            latency_p95_ms=float(values.get("latency_p95_ms", 0.0)),
+            latency_budget_ms=float(self.get_parameter("latency_budget_ms").value),
+            new_inference_errors=new_errors,
+            last_error=self._last_error,
+            refused_update=self._refused_update,
+        )
 
     def _publish_diagnostics(self) -> None:
         values = self.diagnostic_values()
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK,
-            name=f"{self.get_name()}: detector",
-            message=f"serving {values['model_version']}",
-            hardware_id=self.get_fully_qualified_name(),
-            values=[KeyValue(key=k, value=v) for k, v in values.items()],
-        )
         self.diagnostics_pub.publish(
-            DiagnosticArray(header=Header(stamp=self.get_clock().now().to_msg()), status=[status])
+            diagnostic_array(
+                self.get_clock().now().to_msg(),
+                f"{self.get_name()}: detector",
+                self.get_fully_qualified_name(),
+                inference_findings(self._facts(values)),
+                f"serving {values['model_version']}" if self.active else "inactive",
+                values,
+            )
         )
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = InferenceNode()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # SIGINT / SIGTERM: rclpy has shut the context down; a normal stop
-    except (InferenceConfigError, ParameterException, CheckpointError, OSError) as exc:
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_managed(InferenceNode, NODE_NAME, args, (InferenceConfigError, ParameterException))
 
 
 if __name__ == "__main__":

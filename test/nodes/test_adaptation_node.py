@@ -20,7 +20,14 @@ pytest.importorskip("rclpy")
 from adaptation_data import PERIOD_NS, START_NS, sensor_frames, tiny_checkpoint  # noqa: E402
 from dadt_interfaces.msg import ModelUpdate  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_harness import Collector, collecting, node_command, ros_process, scaled  # noqa: E402
+from ros_harness import (  # noqa: E402
+    Collector,
+    collecting,
+    node_command,
+    ros_process,
+    scaled,
+    tool_command,
+)
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -129,8 +136,8 @@ def test_adaptation_cycle_publishes_an_update_that_the_detector_swaps_in(
     ros_domain, tmp_path, checkpoint, labelled_bag
 ):
     topics = {
-        "/dadt/model_update": ModelUpdate,
-        "/dadt/detections": Detection3DArray,
+        "/model_update": ModelUpdate,
+        "/detections": Detection3DArray,
         "/diagnostics": DiagnosticArray,
         STATUS: String,
     }
@@ -146,7 +153,7 @@ def test_adaptation_cycle_publishes_an_update_that_the_detector_swaps_in(
     ):
         wait_for_subscribers(collector, {"/points": 2, "/labels": 1})
         with ros_process(
-            node_command(
+            tool_command(
                 "replay",
                 str(labelled_bag),
                 "--rate",
@@ -177,7 +184,7 @@ def test_adaptation_cycle_publishes_an_update_that_the_detector_swaps_in(
             sent.append(stamp)
             assert collector.wait_until(
                 lambda c, s=stamp: (
-                    s in {stamp_to_ns(m.msg.header.stamp) for m in c.messages("/dadt/detections")}
+                    s in {stamp_to_ns(m.msg.header.stamp) for m in c.messages("/detections")}
                 ),
                 20,
             ), f"no detections for cloud {stamp}"
@@ -204,7 +211,7 @@ def test_adaptation_cycle_publishes_an_update_that_the_detector_swaps_in(
             lambda c: int(diagnostics_of(c, "dadt_inference")["processed"]) >= len(sent), 5
         )
         inference = diagnostics_of(collector, "dadt_inference")
-        updates = collector.messages("/dadt/model_update")
+        updates = collector.messages("/model_update")
 
     acks = acknowledged(adaptation.output())
     assert len(acks) == 8 and status["buffer_size"] == 8
@@ -241,7 +248,7 @@ def test_kill_9_mid_run_keeps_every_acknowledged_frame(ros_domain, tmp_path, che
         ) as adaptation:
             wait_for_subscribers(collector, {"/points": 1, "/labels": 1})
             with ros_process(
-                node_command("replay", str(bag), "--rate", "0.4", "--wait-subscribers", "1"),
+                tool_command("replay", str(bag), "--rate", "0.4", "--wait-subscribers", "1"),
                 ready="replaying",
                 expect_code=None,
             ):
@@ -304,7 +311,7 @@ def test_malformed_labels_are_rejected_and_counted(ros_domain, tmp_path, checkpo
         ("Car", good_box * [1, 1, 1, 1, -1, 1, 1], "lidar", "lidar"),
         ("", good_box, "lidar", "lidar"),
         ("Car", good_box, "", "lidar"),
-        ("Car", good_box, "map", "lidar"),  # labels of another frame than the cloud's
+        ("Car", good_box, "map", "lidar"),  # another frame than the cloud's, and no TF
         ("Pedestrian", good_box, "lidar", "lidar"),
     ]
     with (
@@ -337,7 +344,8 @@ def test_malformed_labels_are_rejected_and_counted(ros_domain, tmp_path, checkpo
         "non_finite_box": 1,
         "non_positive_size": 1,
         "empty_class": 1,
-        "unknown_frame": 2,
+        "unknown_frame": 1,
+        "no_transform": 1,
     }
     assert status["buffer_size"] == 2 and status["state"] == "idle"
     assert not answer.success and "2 frame(s) buffered, a run needs min_frames=5" in answer.message
