@@ -2,20 +2,24 @@
 #   --ros-args --params-file config/adaptation_node.yaml
 # "/**" applies them whatever the node is named or remapped to. Floats must be written as floats
 # (ROS parameters are typed: 1000000 is an integer and is refused for max_grad_norm).
+# Topics are relative names resolved in the node's namespace: points and labels in (labels are
+# vision_msgs/Detection3DArray with the stamp of the cloud they label), model_update out.
 /**:
   ros__parameters:
-    points_topic: /points
-    # vision_msgs/Detection3DArray with the header stamp of the cloud each labels.
-    labels_topic: /labels
-    update_topic: /dadt/model_update
     # Cloud QoS: sensor_data (best effort, what drivers publish) or reliable (bag replay).
     qos: sensor_data
     # Clouds and labels pair when their stamps differ by at most this.
     stamp_tolerance_ms: 1.0
     # Unpaired ones are dropped (and counted) once newer stamps are this much later.
     match_timeout_s: 2.0
-    # TF frame the labels must be in; "" = the frame of the cloud they label.
+    # Frame the labels must be in ("" = any). Labels in another frame than their cloud's are
+    # moved into the cloud's with TF (/tf_static, /tf); without a transform they are rejected.
     frame_id: ""
+    # TF frame whose z = 0 is the road (base_footprint): set, a run whose target_mount_height is
+    # 0 takes the clouds' frame's height in it from TF (else it is estimated from the clouds).
+    ground_frame: ""
+    # Managed (lifecycle) node: true configures and activates at start; false waits unconfigured.
+    autostart: true
     # Intensity scaling to the model's 0..1, as the inference node's: unit, byte, tanh.
     intensity_mode: unit
     max_points: 2000000

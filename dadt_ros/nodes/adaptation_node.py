@@ -1,6 +1,6 @@
 """The adaptation node: labelled clouds in, validated detector updates out.
 
-Clouds (``/points``) and their labels (``/labels``, vision_msgs/Detection3DArray with the cloud's
+Clouds (``points``) and their labels (``labels``, vision_msgs/Detection3DArray with the cloud's
 stamp) are paired by stamp and stored in a persisted buffer as they arrive; a frame is
 acknowledged (logged with its stamp) once it is on disk. Every ``train_every_n`` new frames, or
 on the ``~/adapt`` service, a DADT finetuning run starts in a worker process
@@ -16,6 +16,7 @@ config/adaptation_node.yaml -p checkpoint:=model.pt``.
 from __future__ import annotations
 
 import array
+import dataclasses
 import errno
 import hashlib
 import json
@@ -28,15 +29,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
 from dadt_interfaces.msg import ModelUpdate
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header, String
@@ -47,9 +46,18 @@ from dadt_ros.compute.threads import WORKER_NICE
 from dadt_ros.dadt.options import node_parameters
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.ros_types import msg_to_boxes
-from dadt_ros.nodes.lifecycle import parameter_descriptor
+from dadt_ros.nodes.adapt_action import AdaptActionServer
+from dadt_ros.nodes.diagnostics import DIAGNOSTICS_TOPIC, adaptation_findings, diagnostic_array
+from dadt_ros.nodes.lifecycle import (
+    ManagedNode,
+    check_choices,
+    declare_autostart,
+    parameter_descriptor,
+    run_managed,
+)
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
 from dadt_ros.nodes.ros_cloud import stamp_to_ns
+from dadt_ros.nodes.transforms import TfListener, TransformError, transform_boxes
 from dadt_ros.paths import cache_dir
 from dadt_ros.pointcloud import PointCloudError, cloud_to_xyzi
 from dadt_ros.runtime.adaptation import (
@@ -65,6 +73,10 @@ from dadt_ros.runtime.intensity import INTENSITY_MODES, normalise_intensity
 from dadt_ros.runtime.stamp_matcher import StampMatcher
 
 NODE_NAME = "dadt_adaptation"
+# Relative names: they resolve in the node's namespace and follow remapping (see inference_node).
+POINTS_TOPIC = "points"
+LABELS_TOPIC = "labels"
+UPDATE_TOPIC = "model_update"
 STATUS_PERIOD_S = 1.0
 WARNING_PERIOD_S = 5.0  # at most one warning per rejection reason this often
 
@@ -73,9 +85,6 @@ WARNING_PERIOD_S = 5.0  # at most one warning per rejection reason this often
 
 #: name -> (default, descriptor); all read-only (a run's settings are fixed when it starts).
 PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
-    "points_topic": ("/points", parameter_descriptor("sensor_msgs/PointCloud2 input")),
-    "labels_topic": ("/labels", parameter_descriptor("vision_msgs/Detection3DArray labels, cloud stamps")),
-    "update_topic": ("/dadt/model_update", parameter_descriptor("dadt_interfaces/ModelUpdate output")),
     "qos": ("sensor_data", parameter_descriptor("QoS of the cloud subscription", choices=CLOUD_QOS_NAMES)),
     "stamp_tolerance_ms": (
         1.0,
@@ -87,7 +96,20 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
             "Unpaired clouds/labels older than this are dropped", float_range=(0.01, 600.0)
         ),
     ),
-    "frame_id": ("", parameter_descriptor("TF frame labels must be in; '' = the cloud's own")),
+    "frame_id": (
+        "",
+        parameter_descriptor(
+            "Frame labels must be in ('' = any); labels in another frame than their cloud's are "
+            "moved into the cloud's with TF"
+        ),
+    ),
+    "ground_frame": (
+        "",
+        parameter_descriptor(
+            "TF frame whose z = 0 is the road (base_footprint): set, a run whose "
+            "target_mount_height is 0 takes the clouds' frame's height in it from TF"
+        ),
+    ),
     "intensity_mode": (
         "unit",
         parameter_descriptor("Intensity scaling, as the inference node's", choices=INTENSITY_MODES),
@@ -175,31 +197,21 @@ def _status_qos() -> QoSProfile:
     )
 
 
-class AdaptationNode(Node):
-    """See the module docstring. :meth:`close` stops a running worker; call it before
-    destroying the node."""
+class AdaptationNode(ManagedNode):
+    """See the module docstring. A managed node: ``configure`` checks the parameters and opens
+    the buffer and the base model, ``activate`` subscribes and republishes the current update,
+    ``deactivate`` unsubscribes (a run in progress goes on), ``cleanup`` and ``shutdown`` stop a
+    running worker. :meth:`close` does what ``shutdown`` does; call it before destroying."""
+
+    CONFIGURE_ERRORS = (AdaptationConfigError, AdaptationError, OSError, ValueError)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         for name, (default, descriptor) in PARAMETERS.items():
             self.declare_parameter(name, default, descriptor)
+        declare_autostart(self)
         self.config = {name: self.get_parameter(name).value for name in PARAMETERS}
-        for name, choices in (("qos", CLOUD_QOS_NAMES), ("intensity_mode", INTENSITY_MODES)):
-            if self.config[name] not in choices:
-                raise AdaptationConfigError(
-                    f"parameter {name} is {self.config[name]!r}; choose one of {', '.join(choices)}"
-                )
-        settings = AdaptationConfig.from_parameters(self.config)
-        buffer_dir = Path(self.config["buffer_dir"] or cache_dir() / "adaptation" / "buffer")
-        self.buffer = AdaptationBuffer(buffer_dir.expanduser(), self.config["buffer_capacity"])
-        self._buffered_stamps = set(self.buffer.stamps())
-        self.manager = AdaptationManager(
-            self.buffer, self._checkpoint_path(), settings, on_finished=self._on_run_finished
-        )
-        self.matcher = StampMatcher(
-            tolerance_ns=int(self.config["stamp_tolerance_ms"] * 1e6),
-            timeout_ns=int(self.config["match_timeout_s"] * 1e9),
-        )
+        self.manager: AdaptationManager | None = None
         self._lock = threading.Lock()
         self.rejected_labels: Counter[str] = Counter()
         self.rejected_clouds: Counter[str] = Counter()
@@ -209,49 +221,24 @@ class AdaptationNode(Node):
         self.updates_published = 0
         self._warned_at: dict[str, float] = {}
         self._closing = False
-
-        self.update_pub = self.create_publisher(
-            ModelUpdate, self.config["update_topic"], model_update_qos()
-        )
+        self._configured_services: list[Any] = []
+        self.update_pub: Any = None
+        self.action: AdaptActionServer | None = None
+        self.tf: TfListener | None = None
+        self._cloud_frame = ""  # of the last buffered frame, for the mount height from TF
         self.status_pub = self.create_publisher(String, "~/status", _status_qos())
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        # One group for the data: frames are stored one at a time, in arrival order, while the
-        # status timer and the service run on the executor's other thread.
-        data = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(
-            PointCloud2,
-            self.config["points_topic"],
-            self._on_cloud,
-            cloud_qos(self.config["qos"]),
-            callback_group=data,
-        )
-        self.create_subscription(
-            Detection3DArray,
-            self.config["labels_topic"],
-            self._on_labels,
-            detections_qos(),
-            callback_group=data,
-        )
-        self.create_service(Trigger, "~/adapt", self._on_adapt)
+        # Diagnostics run in every state: an unconfigured node reports that it has no model.
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         # Steady clock: with use_sim_time, status must go on when /clock stops or jumps back.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=steady)
 
-        log = self.get_logger()
-        for note in self.manager.notes:
-            log.warning(note)
-        if self.buffer.quarantined:
-            found = ", ".join(f"{n} {k}" for k, n in sorted(self.buffer.quarantined.items()))
-            log.warning(f"buffer: quarantined {found} to {self.buffer.directory / 'quarantine'}")
-        published = self.manager.published()
-        if published is not None:
-            self._publish_update(published)  # for late joiners of this run of the node
-        base, version = self.manager.current()
-        log.info(
-            f"ready: {len(self.buffer)} frame(s) buffered in {self.buffer.directory}; "
-            f"model {version or 'base'} ({base}); a run every {self.config['train_every_n']} "
-            f"frame(s), {settings.method}, {settings.steps} steps"
-        )
+    @property
+    def runs(self) -> AdaptationManager:
+        """The run manager, for the callbacks that exist only while the node is configured."""
+        if self.manager is None:
+            raise AdaptationError("the node is not configured")
+        return self.manager
 
     def _checkpoint_path(self) -> Path:
         from dadt_ros.models.pretrained import default_checkpoint_path
@@ -259,10 +246,97 @@ class AdaptationNode(Node):
         named = str(self.config["checkpoint"])
         return Path(named).expanduser() if named else default_checkpoint_path()
 
-    def close(self) -> None:
-        """Stop a running worker (the run counts as interrupted)."""
+    # --------------------------------------------------------------------- lifecycle
+
+    def _configure(self) -> None:
+        choices = {"qos": CLOUD_QOS_NAMES, "intensity_mode": INTENSITY_MODES}
+        check_choices(self.config, choices, AdaptationConfigError)
+        settings = AdaptationConfig.from_parameters(self.config)
+        buffer_dir = Path(self.config["buffer_dir"] or cache_dir() / "adaptation" / "buffer")
+        self.buffer = AdaptationBuffer(buffer_dir.expanduser(), self.config["buffer_capacity"])
+        self._buffered_stamps = set(self.buffer.stamps())
+        self._closing = False
+        self.manager = AdaptationManager(
+            self.buffer, self._checkpoint_path(), settings, on_finished=self._on_run_finished
+        )
+        self.matcher = StampMatcher(
+            tolerance_ns=int(self.config["stamp_tolerance_ms"] * 1e6),
+            timeout_ns=int(self.config["match_timeout_s"] * 1e9),
+        )
+        self.update_pub = self.create_lifecycle_publisher(
+            ModelUpdate, UPDATE_TOPIC, model_update_qos()
+        )
+        self._configured_services = [self.create_service(Trigger, "~/adapt", self._on_adapt)]
+        self.tf = TfListener(self)
+        manager = self.manager
+        self.action = AdaptActionServer(
+            self,
+            start=lambda trigger: self._start(trigger)[0],
+            status=manager.status,
+            cancel=manager.cancel,
+            running=lambda: manager.running,
+            steps=settings.steps,
+        )
+        for note in self.manager.notes:
+            self.get_logger().warning(note)
+        if self.buffer.quarantined:
+            found = ", ".join(f"{n} {k}" for k, n in sorted(self.buffer.quarantined.items()))
+            where = self.buffer.directory / "quarantine"
+            self.get_logger().warning(f"buffer: quarantined {found} to {where}")
+        self.get_logger().info(
+            f"configured: {len(self.buffer)} frame(s) buffered in {self.buffer.directory}"
+        )
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        assert self.manager is not None  # the state machine activates configured nodes only
+        # One group for the data: frames are stored one at a time, in arrival order, while the
+        # status timer and the service run on the executor's other thread.
+        data = MutuallyExclusiveCallbackGroup()
+        self.active_subscriptions = [
+            self.create_subscription(
+                PointCloud2,
+                POINTS_TOPIC,
+                self._on_cloud,
+                cloud_qos(self.config["qos"]),
+                callback_group=data,
+            ),
+            self.create_subscription(
+                Detection3DArray,
+                LABELS_TOPIC,
+                self._on_labels,
+                detections_qos(),
+                callback_group=data,
+            ),
+        ]
+        result = super().on_activate(state)  # enables the update publisher
+        published = self.manager.published()
+        if published is not None:
+            self._publish_update(published)  # for late joiners of this run of the node
+        base, version = self.manager.current()
+        settings = self.manager.config
+        self.get_logger().info(
+            f"ready: {len(self.buffer)} frame(s) buffered in {self.buffer.directory}; "
+            f"model {version or 'base'} ({base}); a run every {self.config['train_every_n']} "
+            f"frame(s), {settings.method}, {settings.steps} steps"
+        )
+        return result
+
+    def _release(self) -> None:
+        """Stop a running worker (the run counts as interrupted) and drop what configure made."""
         self._closing = True
-        self.manager.close()
+        if self.manager is not None:
+            self.manager.close()  # a goal waiting on the run gets its interrupted outcome
+        if self.action is not None:
+            self.action.close()
+        if self.tf is not None:
+            self.tf.destroy()
+            self.tf = None
+        self.manager, self.action = None, None
+        if self.update_pub is not None:
+            self.destroy_lifecycle_publisher(self.update_pub)
+        for service in self._configured_services:
+            self.destroy_service(service)
+        self.update_pub, self._configured_services = None, []
 
     # --------------------------------------------------------------------- frames
 
@@ -317,11 +391,22 @@ class AdaptationNode(Node):
             self._store(stamp, *pair)
 
     def _store(self, stamp: int, cloud: _Cloud, labels: _Labels) -> None:
-        expected = self.config["frame_id"] or cloud.frame_id
-        if labels.frame_id != expected:
+        expected = self.config["frame_id"]
+        if expected and labels.frame_id != expected:
             detail = f"labels in {labels.frame_id!r}, expected {expected!r} (stamp {stamp})"
             self._reject(self.rejected_labels, "labels", "unknown_frame", detail)
             return
+        boxes = labels.boxes
+        if labels.frame_id != cloud.frame_id:
+            try:  # the buffer holds boxes in their cloud's frame: training never sees TF
+                if self.tf is None:
+                    raise TransformError("no TF listener: the node is not configured")
+                matrix = self.tf.lookup(cloud.frame_id, labels.frame_id)
+            except TransformError as exc:
+                detail = f"labels in {labels.frame_id!r}, cloud in {cloud.frame_id!r}: {exc}"
+                self._reject(self.rejected_labels, "labels", "no_transform", detail)
+                return
+            boxes = transform_boxes(boxes, matrix).astype(labels.boxes.dtype)
         if stamp in self._buffered_stamps:  # a looping replay sends the same frames again
             with self._lock:
                 self.duplicates += 1
@@ -329,7 +414,7 @@ class AdaptationNode(Node):
         frame = LabelledFrame(
             frame_id=str(stamp),
             points=cloud.points,
-            boxes=labels.boxes,
+            boxes=boxes,
             names=labels.names,
             ring=cloud.ring,
             stamp_ns=stamp,
@@ -340,16 +425,17 @@ class AdaptationNode(Node):
             reason = "disk_full" if exc.errno == errno.ENOSPC else "write_failed"
             self._reject(self.rejected_frames, "frame", reason, f"stamp {stamp}: {exc}")
             return
+        self._cloud_frame = cloud.frame_id
         self._buffered_stamps.add(stamp)
         if len(self._buffered_stamps) > 2 * self.buffer.capacity:
             self._buffered_stamps = set(self.buffer.stamps())
         with self._lock:
             self.acknowledged += 1
         self.get_logger().info(
-            f"acknowledged frame seq={seq} stamp={stamp} ({len(labels.boxes)} boxes, "
+            f"acknowledged frame seq={seq} stamp={stamp} ({len(boxes)} boxes, "
             f"{len(self.buffer)} buffered)"
         )
-        if self.manager.due(self.config["train_every_n"]):
+        if self.runs.due(self.config["train_every_n"]):
             try:
                 self._start("every_n")
             except AdaptationError as exc:  # e.g. no frame held out yet: retried next frame
@@ -357,20 +443,40 @@ class AdaptationNode(Node):
 
     # --------------------------------------------------------------------- runs
 
-    def _start(self, trigger: str) -> str:
-        version = self.manager.start(trigger)
-        status = self.manager.status()
+    def _mount_height_from_tf(self) -> None:
+        """With ground_frame set and target_mount_height 0 (estimate), the next run's mount
+        height is the clouds' frame's height above the road from TF, where TF knows it."""
+        ground, manager = self.config["ground_frame"], self.runs
+        if not ground or self.config["target_mount_height"] or not self._cloud_frame:
+            return
+        try:
+            if self.tf is None:
+                raise TransformError("no TF listener: the node is not configured")
+            height = float(self.tf.lookup(ground, self._cloud_frame)[2, 3])
+        except TransformError as exc:
+            self._warn_throttled("tf", f"mount height estimated from the clouds, not TF: {exc}")
+            return
+        manager.config = dataclasses.replace(manager.config, target_mount_height=height)
+        self.get_logger().info(
+            f"target_mount_height {height:.3f} m from TF ({ground} -> {self._cloud_frame})"
+        )
+
+    def _start(self, trigger: str) -> tuple[str, str]:
+        """Start a run: its version and what was logged about it."""
+        self._mount_height_from_tf()
+        version = self.runs.start(trigger)
+        status = self.runs.status()
         parts = status.get("run_frames") or {}
         message = (
             f"started {version} ({trigger}): {parts.get('train')} frames to train, "
             f"{parts.get('val')} held out"
         )
         self.get_logger().info(message)
-        return message
+        return version, message
 
     def _on_adapt(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         try:
-            response.message = self._start("service")
+            response.message = self._start("service")[1]
             response.success = True
         except AdaptationError as exc:
             response.success, response.message = False, str(exc)
@@ -379,6 +485,8 @@ class AdaptationNode(Node):
 
     def _on_run_finished(self, outcome: RunOutcome) -> None:
         """Runs on the manager's supervising thread."""
+        if self.action is not None:
+            self.action.finished(outcome)
         log = self.get_logger()
         text = f"{outcome.version} {outcome.status} after {outcome.seconds:.1f} s: {outcome.reason}"
         if outcome.status == "accepted":
@@ -424,7 +532,7 @@ class AdaptationNode(Node):
 
     def status(self) -> dict[str, Any]:
         """Everything ``~/status`` reports (JSON-ready)."""
-        out = self.manager.status()
+        out = self.runs.status()
         counts = self.matcher.counts
         pending_clouds, pending_labels = self.matcher.pending()
         with self._lock:
@@ -444,7 +552,7 @@ class AdaptationNode(Node):
                 updates_published=self.updates_published,
                 val_fraction=self.config["val_fraction"],
                 metric=self.config["metric"],
-                base_checkpoint=str(self.manager.base_checkpoint),
+                base_checkpoint=str(self.runs.base_checkpoint),
             )
         last = out.get("last_run") or {}
         out["last_metrics"] = {
@@ -453,6 +561,18 @@ class AdaptationNode(Node):
         return out
 
     def publish_status(self) -> None:
+        if self.manager is None:  # unconfigured: no buffer, no base model
+            self.diagnostics_pub.publish(
+                diagnostic_array(
+                    self.get_clock().now().to_msg(),
+                    f"{self.get_name()}: adaptation",
+                    self.get_fully_qualified_name(),
+                    adaptation_findings(False, None),
+                    "unconfigured",
+                    {"state": "unconfigured", "model_version": ""},
+                )
+            )
+            return
         status = self.status()
         self.status_pub.publish(String(data=json.dumps(status)))
         runs = status["runs"]
@@ -479,52 +599,27 @@ class AdaptationNode(Node):
             "updates_published": str(status["updates_published"]),
             "last_metrics": json.dumps(status["last_metrics"]),
         }
-        last_status = status["last_metrics"].get("status")
-        level = (
-            DiagnosticStatus.WARN if last_status in ("diverged", "failed") else DiagnosticStatus.OK
-        )
         message = (
             f"training {status['run']} {status['progress'] or 0:.0f}%"
             if status["state"] == "running"
             else f"idle, serving {status['model_version']}"
         )
-        diagnostic = DiagnosticStatus(
-            level=level,
-            name=f"{self.get_name()}: adaptation",
-            message=message,
-            hardware_id=self.get_fully_qualified_name(),
-            values=[KeyValue(key=k, value=v) for k, v in values.items()],
-        )
         self.diagnostics_pub.publish(
-            DiagnosticArray(
-                header=Header(stamp=self.get_clock().now().to_msg()), status=[diagnostic]
+            diagnostic_array(
+                self.get_clock().now().to_msg(),
+                f"{self.get_name()}: adaptation",
+                self.get_fully_qualified_name(),
+                adaptation_findings(True, status["last_metrics"].get("status")),
+                message,
+                values,
             )
         )
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = AdaptationNode()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # SIGINT / SIGTERM: rclpy has shut the context down; a normal stop
-    except RuntimeError:  # rclpy's RCLError when the signal lands while the executor waits
-        if rclpy.ok():
-            raise
-    except (AdaptationConfigError, AdaptationError, ParameterException, OSError) as exc:
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    # Three threads: an Adapt goal holds one while its run goes, a cancel needs another.
+    errors = (AdaptationConfigError, ParameterException)
+    return run_managed(AdaptationNode, NODE_NAME, args, errors, threads=3)
 
 
 if __name__ == "__main__":
