@@ -42,7 +42,7 @@ def test_worker_killed_mid_run_fails_the_run_and_the_node_carries_on(ros_domain,
     with collecting(topics) as collector:
         updates = []
         collector.node.create_subscription(
-            ModelUpdate, "/dadt/model_update", updates.append, model_update_qos()
+            ModelUpdate, "/model_update", updates.append, model_update_qos()
         )
         with ros_process(
             argv, ready="ready:", ready_timeout=60, stop_signal=signal.SIGTERM
@@ -50,8 +50,9 @@ def test_worker_killed_mid_run_fails_the_run_and_the_node_carries_on(ros_domain,
             wait_for_subscribers(collector, {"/points": 1, "/labels": 1})
             with ros_process(
                 tool_command("replay", str(bag), "--wait-subscribers", "1"), ready="replaying"
-            ):
-                wait_status(collector, lambda s: s["acknowledged"] == 8, 60)
+            ) as player:
+                player.wait(60)
+            wait_status(collector, lambda s: s["acknowledged"] == 8, 60)
             assert call(collector, "/dadt_adaptation/adapt").success
             status = wait_status(collector, lambda s: s["state"] == "running" and s.get("pid"), 30)
             worker = status["pid"]
