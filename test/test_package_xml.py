@@ -36,7 +36,8 @@ PIP_ONLY = {
     "onnxruntime",
 }  # not packaged for Ubuntu in usable versions
 #: ROS packages the launch file uses that this machine cannot install (no ament index entry)
-ROS_WITHOUT_INDEX = {"launch", "launch_ros"}
+# ROS packages imported only where a ROS install has them (no wheels here).
+ROS_WITHOUT_INDEX = {"launch", "launch_ros", "tf2_ros"}
 
 
 def declared() -> set[str]:
