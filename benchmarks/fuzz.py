@@ -130,7 +130,9 @@ class Probe:
         self.diagnostics_seen = 0
         self._changed = threading.Condition()
         self.clouds = node.create_publisher(PointCloud2, "/points", cloud_qos("reliable", 1000))
-        node.create_subscription(Detection3DArray, DETECTIONS, self._on_detections, detections_qos())
+        node.create_subscription(
+            Detection3DArray, DETECTIONS, self._on_detections, detections_qos()
+        )
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
 
     def _on_detections(self, msg: Any) -> None:

@@ -262,8 +262,13 @@ class Soak:
             skipped, rejected = _count(inf, "skipped"), _count(inf, "rejected")
             in_flight = 2  # one cloud may wait in the slot and one be in the model
             unexplained = max(
-                0, received - answered - skipped - rejected - _count(inf, "inference_errors")
-                - in_flight
+                0,
+                received
+                - answered
+                - skipped
+                - rejected
+                - _count(inf, "inference_errors")
+                - in_flight,
             )
             swaps = _count(inf, "updates_accepted")
             worker = status.get("pid") if status.get("state") == "running" else None

@@ -49,8 +49,9 @@ def test_disk_full_frames_are_not_acknowledged_and_nothing_acknowledged_is_lost(
     topics = {STATUS: String, "/diagnostics": DiagnosticArray}
     with (
         collecting(topics) as collector,
-        ros_process(argv, ready="ready:", ready_timeout=60, env=env, stop_signal=signal.SIGTERM)
-        as node,
+        ros_process(
+            argv, ready="ready:", ready_timeout=60, env=env, stop_signal=signal.SIGTERM
+        ) as node,
     ):
         clouds = collector.node.create_publisher(PointCloud2, "/points", 10)
         labels = collector.node.create_publisher(Detection3DArray, "/labels", detections_qos())

@@ -62,8 +62,9 @@ def test_restarted_inference_node_picks_up_the_newest_published_model(ros_domain
     topics = {STATUS: String, "/diagnostics": DiagnosticArray}
     with (
         collecting(topics) as collector,
-        ros_process(adaptation, ready="ready:", ready_timeout=60, stop_signal=signal.SIGTERM)
-        as adapt_node,
+        ros_process(
+            adaptation, ready="ready:", ready_timeout=60, stop_signal=signal.SIGTERM
+        ) as adapt_node,
     ):
         adapt_node.wait_for_line(rf"published model update {version}", 30)
         assert wait_status(collector, lambda s: s["model_version"] == version, 30)

@@ -68,8 +68,9 @@ def test_a_looping_bag_is_buffered_once_and_every_cloud_answered(
     topics = {STATUS: String, "/diagnostics": DiagnosticArray, **TOPICS}
     with (
         collecting(topics) as collector,
-        ros_process(adaptation, ready="ready:", ready_timeout=60, stop_signal=signal.SIGTERM)
-        as adapt_node,
+        ros_process(
+            adaptation, ready="ready:", ready_timeout=60, stop_signal=signal.SIGTERM
+        ) as adapt_node,
         ros_process(inference, ready="ready: serving", ready_timeout=60) as infer_node,
     ):
         wait_for_subscribers(collector, {"/points": 2, "/labels": 1})
@@ -77,9 +78,7 @@ def test_a_looping_bag_is_buffered_once_and_every_cloud_answered(
             tool_command("replay", str(looping_bag), *replay), ready="replaying"
         ) as player:
             player.wait(60)
-        status = wait_status(
-            collector, lambda s: s["acknowledged"] + s["duplicates"] == total, 30
-        )
+        status = wait_status(collector, lambda s: s["acknowledged"] + s["duplicates"] == total, 30)
         assert status["acknowledged"] == BAG_FRAMES, status
         assert status["duplicates"] == BAG_FRAMES * (PASSES - 1)
         assert status["buffer_size"] == BAG_FRAMES and status["buffer_quarantined"] == {}
@@ -132,10 +131,9 @@ def test_hostile_clouds_are_counted_memory_stays_bounded_and_the_newest_is_serve
             source.publisher.publish(huge)
             wanted = str(index + 1)
             collector.wait_until(
-                lambda c, n=wanted: diagnostics_of(c, "dadt_inference").get(
-                    "rejected/too_many_points"
-                )
-                == n,
+                lambda c, n=wanted: (
+                    diagnostics_of(c, "dadt_inference").get("rejected/too_many_points") == n
+                ),
                 60,
             )
             rss.append(_rss_mb(node.proc.pid))
