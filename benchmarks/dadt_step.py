@@ -116,7 +116,10 @@ def main() -> int:
             f"{seconds / base:4.2f}x vanilla)"
         )
     teacher_batch = {"points": batch["teacher_points"], "batch_size": batch["batch_size"]}
-    for label, module in (("teacher forward", teacher), ("teacher forward, PyTorch", torch_teacher)):
+    for label, module in (
+        ("teacher forward", teacher),
+        ("teacher forward, PyTorch", torch_teacher),
+    ):
         with torch.no_grad():
             seconds = timed(lambda module=module: module(teacher_batch), args.steps)
         print(f"{label:34s} {seconds:6.3f} s")
@@ -130,6 +133,7 @@ def main() -> int:
     z_s = pool_object_features(f_s, boxes, classes, geometry)  # keeps the graph to f_s
     z_t = pool_object_features(f_t, boxes, classes, geometry)
     for label, fn in (("closed form", context_similarity_loss), ("eqs. 3-5", direct_context_loss)):
+
         def run(fn=fn) -> None:
             f_s.grad = None
             fn(f_t, f_s, z_t, z_s).backward(retain_graph=True)

@@ -78,7 +78,9 @@ def points_in_boxes(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     )
 
 
-def count_points_in_boxes(points: np.ndarray, boxes: np.ndarray, chunk: int = 200_000) -> np.ndarray:
+def count_points_in_boxes(
+    points: np.ndarray, boxes: np.ndarray, chunk: int = 200_000
+) -> np.ndarray:
     """Points inside each box, ``(M,)`` int64, chunked so big clouds stay small in memory."""
     b = as_boxes(boxes)
     counts = np.zeros(len(b), dtype=np.int64)

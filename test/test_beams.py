@@ -299,7 +299,9 @@ def test_kitti_scan_rows_follow_the_point_order() -> None:
     np.testing.assert_array_equal(kitti_scan_rows(points), np.repeat([0, 1], 50))
 
 
-PANDAR40_LIKE = np.r_[-25.0, -19.0, np.arange(-14.0, -6.0, 1.0), np.linspace(-6.0, 2.0, 25), 3, 5, 8, 11, 15]
+PANDAR40_LIKE = np.r_[
+    -25.0, -19.0, np.arange(-14.0, -6.0, 1.0), np.linspace(-6.0, 2.0, 25), 3, 5, 8, 11, 15
+]
 
 
 def test_match_beams_keeps_the_nearest_beam_of_each_source_elevation() -> None:

@@ -11,8 +11,16 @@ def _street(mount: float, rng: np.random.Generator) -> np.ndarray:
     r = rng.uniform(2.0, 40.0, 6000)
     a = rng.uniform(-np.pi, np.pi, 6000)
     road = np.column_stack([r * np.cos(a), r * np.sin(a), rng.normal(-mount, 0.02, 6000)])
-    wall = np.column_stack([rng.uniform(0, 30, 2000), np.full(2000, 6.0), rng.uniform(-mount, 2, 2000)])
-    car = np.column_stack([rng.uniform(6, 10, 800), rng.uniform(-3, -1.5, 800), rng.uniform(-mount + 0.3, -mount + 1.5, 800)])
+    wall = np.column_stack(
+        [rng.uniform(0, 30, 2000), np.full(2000, 6.0), rng.uniform(-mount, 2, 2000)]
+    )
+    car = np.column_stack(
+        [
+            rng.uniform(6, 10, 800),
+            rng.uniform(-3, -1.5, 800),
+            rng.uniform(-mount + 0.3, -mount + 1.5, 800),
+        ]
+    )
     return np.vstack([road, wall, car]).astype(np.float32)
 
 

@@ -46,8 +46,13 @@ def test_count_points_in_boxes_chunks_consistently():
     rng = np.random.default_rng(0)
     pts = rng.uniform(-5, 5, (1000, 3))
     boxes = np.array([[0, 0, 0, 4, 4, 4, 0.2], [2, 2, 0, 1, 1, 10, 0]])
-    assert count_points_in_boxes(pts, boxes, chunk=37).tolist() == points_in_boxes(pts, boxes).sum(0).tolist()
+    assert (
+        count_points_in_boxes(pts, boxes, chunk=37).tolist()
+        == points_in_boxes(pts, boxes).sum(0).tolist()
+    )
 
 
 def test_wrap_angle():
-    assert np.allclose(wrap_angle(np.array([np.pi, 3 * np.pi / 2, -np.pi])), [-np.pi, -np.pi / 2, -np.pi])
+    assert np.allclose(
+        wrap_angle(np.array([np.pi, 3 * np.pi / 2, -np.pi])), [-np.pi, -np.pi / 2, -np.pi]
+    )

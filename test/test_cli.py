@@ -24,7 +24,9 @@ def test_no_command_prints_help_and_fails(capsys):
 
 
 def test_console_script_runs():
-    out = subprocess.run([sys.executable, "-m", "dadt_ros.cli", "--version"], capture_output=True, text=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "dadt_ros.cli", "--version"], capture_output=True, text=True
+    )
     assert out.returncode == 0 and "dadt_ros" in out.stdout
 
 

@@ -3,13 +3,22 @@ from dadt_ros.model_card import card_markdown
 
 def _kitti(car):
     per = {"3d_r40": {"moderate": car}, "bev_r40": {"moderate": car + 10}}
-    return {"classes": {"Car": per, "Pedestrian": None}, "ceiling": {"Car": {"3d_r40": {"moderate": 55.0}}}}
+    return {
+        "classes": {"Car": per, "Pedestrian": None},
+        "ceiling": {"Car": {"3d_r40": {"moderate": 55.0}}},
+    }
 
 
 def test_card_lists_every_domain_with_its_numbers():
     summary = {
-        "plan": {"config": "second_small", "sensor": "pandar40", "location_shift": 0.5, "seed": 0,
-                 "frames": 1200, "val_frames": 200},
+        "plan": {
+            "config": "second_small",
+            "sensor": "pandar40",
+            "location_shift": 0.5,
+            "seed": 0,
+            "frames": 1200,
+            "val_frames": 200,
+        },
         "data": {"num_frames": 1200, "objects": {"Car": 10}},
         "epochs": 4,
         "steps": 1200,

@@ -78,4 +78,6 @@ class OnnxDense:
     def __call__(self, canvas: torch.Tensor) -> dict[str, torch.Tensor]:
         array = np.ascontiguousarray(canvas.detach().float().cpu().numpy())
         outputs = self.session.run(list(self.names), {"canvas": array})
-        return {name: torch.from_numpy(value) for name, value in zip(self.names, outputs, strict=True)}
+        return {
+            name: torch.from_numpy(value) for name, value in zip(self.names, outputs, strict=True)
+        }

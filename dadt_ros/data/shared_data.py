@@ -28,7 +28,9 @@ def kitti_0005_root() -> Path:
     """Root (holding ``training/``) of the 132 labelled KITTI drive-0005 frames."""
     archive = shared_data_dir() / "kitti_0005" / "kitti_0005_train.tar.xz"
     if not archive.is_file():
-        raise SharedDataMissing(f"{archive} not found (set DADT_SHARED_DATA or place ../shared/data)")
+        raise SharedDataMissing(
+            f"{archive} not found (set DADT_SHARED_DATA or place ../shared/data)"
+        )
     out = extract_once(archive, "kitti_0005")
     for candidate in [out, *sorted(p.parent for p in out.rglob("training"))]:
         if (candidate / "training" / "velodyne").is_dir():

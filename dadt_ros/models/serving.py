@@ -52,8 +52,10 @@ class ServingPlan:
         return asdict(self)
 
     def summary(self) -> str:
-        layout = "" if self.backend != "torch" else (
-            ", channels-last" if self.channels_last else ", NCHW"
+        layout = (
+            ""
+            if self.backend != "torch"
+            else (", channels-last" if self.channels_last else ", NCHW")
         )
         return f"{self.backend} {self.precision}{layout}, {self.threads} threads: {self.reason}"
 
@@ -190,9 +192,7 @@ class _TorchDenseModule(torch.nn.Module):
         return self.dense_head(self.bev_encoder(canvas))
 
 
-def _decide(
-    detector: Detector, backend: str, threads: int, cache: Path | None
-) -> ServingPlan:
+def _decide(detector: Detector, backend: str, threads: int, cache: Path | None) -> ServingPlan:
     precision = detector.precision.precision
     if backend == "torch" or (backend == "auto" and not onnxruntime_available()):
         why = "requested" if backend == "torch" else "onnxruntime not installed"
@@ -216,7 +216,9 @@ def _decide(
     if best == "onnxruntime":
         plan = ServingPlan("onnxruntime", "fp32", False, threads, reason, timings)
     else:
-        plan = ServingPlan("torch", precision, best == "torch-channels-last", threads, reason, timings)
+        plan = ServingPlan(
+            "torch", precision, best == "torch-channels-last", threads, reason, timings
+        )
     _write_plan(path, key, plan)
     return plan
 

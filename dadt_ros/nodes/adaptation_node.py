@@ -81,14 +81,17 @@ STATUS_PERIOD_S = 1.0
 WARNING_PERIOD_S = 5.0  # at most one warning per rejection reason this often
 
 
-
-
 #: name -> (default, descriptor); all read-only (a run's settings are fixed when it starts).
 PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
-    "qos": ("sensor_data", parameter_descriptor("QoS of the cloud subscription", choices=CLOUD_QOS_NAMES)),
+    "qos": (
+        "sensor_data",
+        parameter_descriptor("QoS of the cloud subscription", choices=CLOUD_QOS_NAMES),
+    ),
     "stamp_tolerance_ms": (
         1.0,
-        parameter_descriptor("Largest cloud/label stamp difference that pairs", float_range=(0.0, 1e3)),
+        parameter_descriptor(
+            "Largest cloud/label stamp difference that pairs", float_range=(0.0, 1e3)
+        ),
     ),
     "match_timeout_s": (
         2.0,
@@ -118,15 +121,24 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         2_000_000,
         parameter_descriptor("Clouds with more points are rejected", int_range=(1, 100_000_000)),
     ),
-    "buffer_dir": ("", parameter_descriptor("Persisted frame buffer; '' = <cache>/adaptation/buffer")),
-    "buffer_capacity": (500, parameter_descriptor("Frames kept (oldest evicted)", int_range=(2, 1_000_000))),
+    "buffer_dir": (
+        "",
+        parameter_descriptor("Persisted frame buffer; '' = <cache>/adaptation/buffer"),
+    ),
+    "buffer_capacity": (
+        500,
+        parameter_descriptor("Frames kept (oldest evicted)", int_range=(2, 1_000_000)),
+    ),
     "train_every_n": (
         50,
         parameter_descriptor(
             "Start a run after this many new frames; 0 = only on ~/adapt", int_range=(0, 1_000_000)
         ),
     ),
-    "min_frames": (5, parameter_descriptor("Frames a run needs at least", int_range=(2, 1_000_000))),
+    "min_frames": (
+        5,
+        parameter_descriptor("Frames a run needs at least", int_range=(2, 1_000_000)),
+    ),
     "checkpoint": ("", parameter_descriptor("Initial (base) model; '' = the shipped checkpoint")),
     "tolerance_ap": (
         1.0,
@@ -592,7 +604,9 @@ class AdaptationNode(ManagedNode):
             "labels_rejected": str(sum(status["rejected_labels"].values())),
             "clouds_rejected": str(sum(status["rejected_clouds"].values())),
             "frames_rejected": str(sum(status["rejected_frames"].values())),
-            **{f"frames_rejected/{k}": str(n) for k, n in sorted(status["rejected_frames"].items())},
+            **{
+                f"frames_rejected/{k}": str(n) for k, n in sorted(status["rejected_frames"].items())
+            },
             "buffer_quarantined": str(sum(status["buffer_quarantined"].values())),
             "unmatched_clouds": str(status["unmatched"]["clouds"]),
             "unmatched_labels": str(status["unmatched"]["labels"]),

@@ -105,8 +105,6 @@ class CloudFrame:
     received_at: float  # time.monotonic() in the subscription callback
 
 
-
-
 #: name -> (default, descriptor). score_threshold may be changed while running.
 PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     "checkpoint": ("", parameter_descriptor("Checkpoint file to serve; '' for the shipped model")),
@@ -282,7 +280,9 @@ class InferenceNode(ManagedNode):
         self._loader = threading.Thread(target=self._load, name="model-loader", daemon=True)
         self.worker.start()
         self._loader.start()
-        self.get_logger().info(f"configured: {self.holder.current()[1]} from {self.checkpoint_path}")
+        self.get_logger().info(
+            f"configured: {self.holder.current()[1]} from {self.checkpoint_path}"
+        )
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         assert self.holder is not None  # the state machine activates configured nodes only
@@ -290,7 +290,9 @@ class InferenceNode(ManagedNode):
             self.create_subscription(
                 PointCloud2, POINTS_TOPIC, self._on_cloud, cloud_qos(self.config["qos"])
             ),
-            self.create_subscription(ModelUpdate, UPDATE_TOPIC, self._on_update, model_update_qos()),
+            self.create_subscription(
+                ModelUpdate, UPDATE_TOPIC, self._on_update, model_update_qos()
+            ),
         ]
         self.arrivals.restart()
         self.active = True

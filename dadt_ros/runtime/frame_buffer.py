@@ -147,7 +147,12 @@ class FrameBuffer:
             seq = self._next_seq
             name = f"{seq:08d}.npz"
             tmp, path = self.directory / f".{name}.tmp", self.directory / name
-            entry = {"seq": seq, "file": name, "stamp_ns": int(frame.stamp_ns), "id": frame.frame_id}
+            entry = {
+                "seq": seq,
+                "file": name,
+                "stamp_ns": int(frame.stamp_ns),
+                "id": frame.frame_id,
+            }
             try:
                 with open(tmp, "wb") as fh:
                     write_frame_file(fh, frame)

@@ -47,6 +47,7 @@ ARCHITECTURE_KEYS: tuple[str, ...] = (
     "bev_encoder",
 )
 
+
 class UpdateRefused(CheckpointError):
     """A model update that failed validation; ``reason`` is a short key for counting."""
 
@@ -81,7 +82,6 @@ def checkpoint_version(meta: CheckpointMeta, source: str | Path) -> str:
     if isinstance(named, str) and named:
         return named
     return f"{Path(source).name}#{meta.weights_sha256[:12]}"
-
 
 
 def _architecture(config: dict[str, Any]) -> dict[str, Any]:

@@ -92,25 +92,25 @@ def test_detect_files_parse_and_match_the_predictions(sim_root, tiny_checkpoint,
     assert sorted(p.name for p in out.iterdir()) == ["000001.txt", "000002.txt", "000003.txt"]
     model, _ = load_checkpoint(tiny_checkpoint)
     frames = load_frames(sim_root, frame_range=slice(1, 4))
-    predicted = predict_frames(
-        model, frames, score_threshold=0.05, fov_only=True, progress=False
-    )
+    predicted = predict_frames(model, frames, score_threshold=0.05, fov_only=True, progress=False)
     assert sum(map(len, predicted)) > 0
     for frame, det, back in zip(frames, predicted, _read_results(out, frames), strict=True):
         labels = read_label(out / f"{frame.frame_id}.txt")
         assert list(labels.names) == list(det.names)
         assert (labels.truncated == -1).all() and (labels.occluded == -1).all()
         np.testing.assert_allclose(labels.score, det.scores, atol=1e-6)
-        np.testing.assert_allclose(
-            labels.bbox, detections_to_kitti(det, frame).bbox, atol=6e-3
-        )
+        np.testing.assert_allclose(labels.bbox, detections_to_kitti(det, frame).bbox, atol=6e-3)
         np.testing.assert_allclose(back.boxes[:, :6], det.boxes[:, :6], atol=1e-5)
 
 
 def test_detect_and_eval_give_the_same_ap(sim_root, tmp_path, capsys, monkeypatch):
     frames = list(load_frames(sim_root))
     meta = SimpleNamespace(sensor="noisy-truth", weights_sha256="0" * 64)
-    monkeypatch.setattr(serving, "load_for_serving", lambda path=None, backend=None: (NoisyGroundTruth(frames), meta, None))
+    monkeypatch.setattr(
+        serving,
+        "load_for_serving",
+        lambda path=None, backend=None: (NoisyGroundTruth(frames), meta, None),
+    )
     monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
     out = tmp_path / "pred"
     assert main(["detect", "--data", str(sim_root), "--out", str(out), "--fov-only"]) == 0
@@ -220,7 +220,9 @@ def test_low_beam_frames_keep_labels_and_a_subset_of_the_points(hdl64_root):
 def test_eval_on_the_teachers_low_beam_view(hdl64_root, tmp_path, capsys, monkeypatch):
     model = CountingModel()
     meta = SimpleNamespace(sensor="counting", weights_sha256="0" * 64)
-    monkeypatch.setattr(serving, "load_for_serving", lambda path=None, backend=None: (model, meta, None))
+    monkeypatch.setattr(
+        serving, "load_for_serving", lambda path=None, backend=None: (model, meta, None)
+    )
     monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
     data = ["eval", "--data", str(hdl64_root)]
     assert main([*data, "--json"]) == 0
@@ -251,7 +253,9 @@ class RecordingModel(CountingModel):
     def predict(self, points_list, score_threshold=None):
         self.floors.extend(float(np.percentile(p[:, 2], 1)) for p in points_list)
         box = np.array([[10.0, 0.0, 0.0, 4.0, 1.8, 1.5, 0.0]])
-        return [Detections(box, np.array(["Car"], dtype=object), np.array([0.9])) for _ in points_list]
+        return [
+            Detections(box, np.array(["Car"], dtype=object), np.array([0.9])) for _ in points_list
+        ]
 
 
 def test_height_shifted_model_moves_clouds_up_and_boxes_back():
@@ -266,7 +270,9 @@ def test_height_shifted_model_moves_clouds_up_and_boxes_back():
 def test_eval_z_shift_given_or_estimated(hdl64_root, tmp_path, capsys, monkeypatch):
     model = RecordingModel()
     meta = SimpleNamespace(sensor="pandar40", weights_sha256="0" * 64)
-    monkeypatch.setattr(serving, "load_for_serving", lambda path=None, backend=None: (model, meta, None))
+    monkeypatch.setattr(
+        serving, "load_for_serving", lambda path=None, backend=None: (model, meta, None)
+    )
     monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
     data = ["eval", "--data", str(hdl64_root), "--json"]
     assert main(data) == 0
@@ -303,10 +309,16 @@ def _write_openpcdet_style(pred_dir, frames, detections):
         (pred_dir / f"{frame.frame_id}.txt").write_text("".join(r + "\n" for r in rows))
 
 
-def test_eval_pred_scores_foreign_result_files_like_our_model(sim_root, tmp_path, capsys, monkeypatch):
+def test_eval_pred_scores_foreign_result_files_like_our_model(
+    sim_root, tmp_path, capsys, monkeypatch
+):
     frames = list(load_frames(sim_root))
     meta = SimpleNamespace(sensor="noisy-truth", weights_sha256="0" * 64)
-    monkeypatch.setattr(serving, "load_for_serving", lambda path=None, backend=None: (NoisyGroundTruth(frames), meta, None))
+    monkeypatch.setattr(
+        serving,
+        "load_for_serving",
+        lambda path=None, backend=None: (NoisyGroundTruth(frames), meta, None),
+    )
     monkeypatch.setattr(pretrained, "default_checkpoint_path", lambda: tmp_path / "unused.pt")
     assert main(["eval", "--data", str(sim_root), "--json"]) == 0
     ours = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -328,7 +340,9 @@ def test_eval_pred_scores_foreign_result_files_like_our_model(sim_root, tmp_path
     assert f"result files in {pred}" in capsys.readouterr().out
 
 
-def test_eval_pred_perfect_files_reach_the_ceiling_and_threshold_filters(sim_root, tmp_path, capsys):
+def test_eval_pred_perfect_files_reach_the_ceiling_and_threshold_filters(
+    sim_root, tmp_path, capsys
+):
     frames = list(load_frames(sim_root, frame_range=slice(0, 3)))
     pred = tmp_path / "truth"
     truth = [oracle_detections(f) for f in frames]

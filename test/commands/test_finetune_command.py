@@ -26,7 +26,9 @@ def _finetune(root, init, out, *extra):
     return main([*argv, "--batch-size", "2", "--out", str(out), "--no-progress", *extra])
 
 
-def test_finetune_writes_a_loadable_checkpoint_and_reports_the_teacher_shift(hdl32_root, tiny, tmp_path, capsys):
+def test_finetune_writes_a_loadable_checkpoint_and_reports_the_teacher_shift(
+    hdl32_root, tiny, tmp_path, capsys
+):
     out = tmp_path / "tuned.pt"
     assert _finetune(hdl32_root, tiny, out, "--method", "vanilla") == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -36,15 +38,24 @@ def test_finetune_writes_a_loadable_checkpoint_and_reports_the_teacher_shift(hdl
     # the teacher moved from the given 2.0 m to the VLP-16 source's 1.8 m, or from the estimate
     align = ["--teacher-height", "align", "--source-sensor", "vlp16"]
     assert _finetune(hdl32_root, tiny, out, *align, "--target-mount-height", "2.0") == 0
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["teacher_z_shift"] == pytest.approx(0.2)
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])[
+        "teacher_z_shift"
+    ] == pytest.approx(0.2)
     assert _finetune(hdl32_root, tiny, out, *align) == 0
     shift = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["teacher_z_shift"]
     assert shift == pytest.approx(1.84 - 1.8, abs=0.06)  # the simulated HDL-32E sits 1.84 m up
 
 
-def test_teacher_height_without_a_known_source_sensor_is_one_clear_error(hdl32_root, tiny, tmp_path, capsys):
+def test_teacher_height_without_a_known_source_sensor_is_one_clear_error(
+    hdl32_root, tiny, tmp_path, capsys
+):
     # the tiny model's sensor has no profile: PLBG falls back to even beams, the height cannot
-    assert _finetune(hdl32_root, tiny, tmp_path / "t.pt", "--teacher-height", "align", "--source-beams", "16") == 1
+    assert (
+        _finetune(
+            hdl32_root, tiny, tmp_path / "t.pt", "--teacher-height", "align", "--source-beams", "16"
+        )
+        == 1
+    )
     assert "needs the source sensor's mounting height" in capsys.readouterr().err
     # the default, auto, then leaves the teacher where it is instead
     assert _finetune(hdl32_root, tiny, tmp_path / "t.pt", "--source-beams", "16") == 0
@@ -54,7 +65,9 @@ def test_teacher_height_without_a_known_source_sensor_is_one_clear_error(hdl32_r
     assert "--target-mount-height" in capsys.readouterr().err
 
 
-def test_real_kitti_is_trained_inside_the_camera_view_unless_told_otherwise(hdl32_root, tiny, tmp_path, capsys):
+def test_real_kitti_is_trained_inside_the_camera_view_unless_told_otherwise(
+    hdl32_root, tiny, tmp_path, capsys
+):
     import shutil
 
     real = tmp_path / "real"
@@ -64,7 +77,9 @@ def test_real_kitti_is_trained_inside_the_camera_view_unless_told_otherwise(hdl3
     out = capsys.readouterr()
     assert json.loads(out.out.strip().splitlines()[-1])["camera_view"] is True
     assert "inside camera 2's view" in out.err
-    assert _finetune(real, tiny, tmp_path / "t.pt", "--method", "vanilla", "--camera-view", "off") == 0
+    assert (
+        _finetune(real, tiny, tmp_path / "t.pt", "--method", "vanilla", "--camera-view", "off") == 0
+    )
     out = capsys.readouterr()
     assert json.loads(out.out.strip().splitlines()[-1])["camera_view"] is False
     assert "camera 2" not in out.err

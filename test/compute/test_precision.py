@@ -11,7 +11,9 @@ from dadt_ros.train.synthetic import tiny_model_config
 
 AVX2 = CpuFeatures("AMD EPYC", 2, "AVX2", avx512_bf16=False, amx_tile=False, onednn_max_isa=None)
 AMX = CpuFeatures("Xeon", 2, "AVX512", avx512_bf16=True, amx_tile=True, onednn_max_isa=None)
-AVX512_BF16 = CpuFeatures("Xeon", 2, "AVX512", avx512_bf16=True, amx_tile=False, onednn_max_isa=None)
+AVX512_BF16 = CpuFeatures(
+    "Xeon", 2, "AVX512", avx512_bf16=True, amx_tile=False, onednn_max_isa=None
+)
 
 
 @pytest.fixture(autouse=True)

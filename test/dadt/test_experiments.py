@@ -100,17 +100,29 @@ def test_quick_run_writes_every_experiments_cells(quick_run):
     # the teacher-height row moves the teacher to the Pandar40's 1.6 m above the VLP-16's road
     height = cells["height__sim_waymo__dadt_height__n2__s0"]
     assert height["spec"]["teacher_height"] == "align" and height["reused_from"] is None
-    assert height["finetune"]["teacher_z_shift"] == pytest.approx(get_profile("vlp16").mount_height - 1.6, abs=0.1)
-    assert cells["height__real_kitti__dadt__n2__s0"]["reused_from"] == "real__real_kitti__dadt__n2__s0"
+    assert height["finetune"]["teacher_z_shift"] == pytest.approx(
+        get_profile("vlp16").mount_height - 1.6, abs=0.1
+    )
+    assert (
+        cells["height__real_kitti__dadt__n2__s0"]["reused_from"] == "real__real_kitti__dadt__n2__s0"
+    )
     shifted = cells["height__sim_waymo__direct_height__n0__s0"]
     assert shifted["finetune"] is None and shifted["reused_from"] is None
-    assert shifted["eval_z_shift"] == pytest.approx(get_profile("vlp16").mount_height - 1.6, abs=0.1)
-    assert cells["height__sim_waymo__direct_source__n0__s0"]["reused_from"] == "table1__sim_waymo__direct_source__n0__s0"
+    assert shifted["eval_z_shift"] == pytest.approx(
+        get_profile("vlp16").mount_height - 1.6, abs=0.1
+    )
+    assert (
+        cells["height__sim_waymo__direct_source__n0__s0"]["reused_from"]
+        == "table1__sim_waymo__direct_source__n0__s0"
+    )
     # the lambda rows finetune with the smaller weights; lambda 1 is table1's cell, copied
     small = cells["lambdas__sim_kitti__dadt_lambda_0.1__n2__s0"]
     assert small["spec"]["lambda_o"] == small["spec"]["lambda_c"] == 0.1
     assert small["finetune"]["steps"] >= 1 and small["reused_from"] is None
-    assert cells["lambdas__sim_kitti__dadt__n2__s0"]["reused_from"] == "table1__sim_kitti__dadt__n2__s0"
+    assert (
+        cells["lambdas__sim_kitti__dadt__n2__s0"]["reused_from"]
+        == "table1__sim_kitti__dadt__n2__s0"
+    )
     table1 = [s.key for s in plan_table1(quick_run["protocol"])]
     assert set(table1) <= set(cells)
     # the source model as it is, once per target: the direct-transfer rows
@@ -384,7 +396,9 @@ def test_bad_names_and_missing_init_are_clear_errors(tmp_path, capsys):
     assert main(["experiment", "report", "--out", str(tmp_path / "empty")]) == 1
 
 
-def test_workers_share_a_folder_and_finish_the_experiment_together(quick_run, tmp_path, monkeypatch):
+def test_workers_share_a_folder_and_finish_the_experiment_together(
+    quick_run, tmp_path, monkeypatch
+):
     from dadt_ros.dadt.experiments.claims import Claims
 
     monkeypatch.setenv("DADT_CACHE", str(quick_run["cache"]))
@@ -407,7 +421,9 @@ def test_workers_share_a_folder_and_finish_the_experiment_together(quick_run, tm
     assert not claims.path(held[2]).exists()  # released after the cell
     for key in held[:2]:
         claims.path(key).unlink()  # the other worker died before its cells
-    _, second = run_experiments(["table1"], out, protocol, quick_run["source"], worker=(1, 2), **run)
+    _, second = run_experiments(
+        ["table1"], out, protocol, quick_run["source"], worker=(1, 2), **run
+    )
     assert set(CellStore(out).all()) == set(plan) and second.finetunes == 2
     assert json.loads((out / "protocols.json").read_text())["table1"]["status"] == "done"
     # Starting again un-marks the worker until it has passed the experiment once more.
@@ -427,7 +443,11 @@ def test_a_dependency_another_worker_holds_is_waited_for(quick_run, tmp_path, mo
     monkeypatch.setenv("DADT_CACHE", str(quick_run["cache"]))
     claims = Claims(tmp_path / "claims")
     runner = CellRunner(
-        tmp_path, quick_run["protocol"], quick_run["source"], progress=False, log=lambda _: None,
+        tmp_path,
+        quick_run["protocol"],
+        quick_run["source"],
+        progress=False,
+        log=lambda _: None,
         claims=claims,
     )
     runner.claim_poll_s = 0.05

@@ -90,7 +90,9 @@ def test_context_loss_sums_classes_and_averages_frames():
         f_t, f_s, _objects(z_t, [0, 1, 0], [0, 0, 1]), _objects(z_s, [0, 1, 0], [0, 0, 1])
     )
     parts = [
-        context_similarity_loss(f_t[i : i + 1], f_s[i : i + 1], _objects(z_t[k], [c]), _objects(z_s[k], [c]))
+        context_similarity_loss(
+            f_t[i : i + 1], f_s[i : i + 1], _objects(z_t[k], [c]), _objects(z_s[k], [c])
+        )
         for i, k, c in [(0, [0], 0), (0, [1], 1), (1, [2], 0)]
     ]
     assert both.item() == pytest.approx((parts[0] + parts[1] + parts[2]).item() / 2, rel=1e-5)
@@ -141,7 +143,10 @@ def test_context_loss_value_and_gradient_equal_the_direct_form(offset):
     batch, cls = [0, 0, 1, 1, 1], [0, 1, 0, 0, 2]
     grads = []
     # ours on float32 maps against the direct form in float64
-    for fn, dtype in ((context_similarity_loss, torch.float32), (_direct_context_loss, torch.float64)):
+    for fn, dtype in (
+        (context_similarity_loss, torch.float32),
+        (_direct_context_loss, torch.float64),
+    ):
         leaf = f_s.clone().to(dtype).requires_grad_(True)
         zs = _objects(z_s, cls, batch)
         zs.features = zs.features.to(dtype).requires_grad_(True)

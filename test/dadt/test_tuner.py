@@ -24,7 +24,9 @@ def pretrained(tmp_path_factory):
     torch.manual_seed(0)
     config = {"model": tiny_model_config(), "train": {"augment": {"flip_y": True}}}
     path = tmp_path_factory.mktemp("pre") / "pre.pt"
-    save_checkpoint(path, build_detector(config["model"]), config=config, sensor="vlp16", data_summary={})
+    save_checkpoint(
+        path, build_detector(config["model"]), config=config, sensor="vlp16", data_summary={}
+    )
     return path
 
 
@@ -63,7 +65,9 @@ def test_finetune_runs_keeps_teacher_frozen_and_writes_a_loadable_checkpoint(
 ):
     model, meta = load_checkpoint(pretrained)
     before = copy.deepcopy(model.backbone.state_dict())
-    config = FinetuneConfig(method=method, steps=3, batch_size=2, source_beams=16, validations=1, seed=3)
+    config = FinetuneConfig(
+        method=method, steps=3, batch_size=2, source_beams=16, validations=1, seed=3
+    )
     result = finetune((model, meta), target_frames, config, tmp_path, progress=False)
     tuned, tuned_meta = load_checkpoint(result.checkpoint)
     assert tuned_meta.extra["method"] == method and result.history
@@ -71,7 +75,9 @@ def test_finetune_runs_keeps_teacher_frozen_and_writes_a_loadable_checkpoint(
     for key, value in model.backbone.state_dict().items():
         assert torch.equal(value, before[key])
     moved = any(
-        not torch.equal(v, before[k]) for k, v in tuned.backbone.state_dict().items() if v.is_floating_point()
+        not torch.equal(v, before[k])
+        for k, v in tuned.backbone.state_dict().items()
+        if v.is_floating_point()
     )
     assert moved
     log = (tmp_path / "trainer" / "log.csv").read_text()
@@ -94,7 +100,9 @@ def test_ema_run_validates_the_average_and_moves_off_the_start(pretrained, targe
     # With warm-up the average follows the first steps instead of staying at the start.
     start = model.backbone.state_dict()
     assert any(
-        not torch.equal(v, start[k]) for k, v in tuned.backbone.state_dict().items() if v.is_floating_point()
+        not torch.equal(v, start[k])
+        for k, v in tuned.backbone.state_dict().items()
+        if v.is_floating_point()
     )
     assert not list((tmp_path / "trainer").glob("checkpoints/*.pt"))  # only best.pt is written
 
@@ -109,7 +117,10 @@ def test_match_plbg_uses_the_source_sensors_elevations(target_frames):
     )
     assert source_elevations(FinetuneConfig(method="dadt", plbg_select="even"), "vlp16") is None
     # auto (the default): match for a known profile, even beams for any other sensor
-    assert source_elevations(FinetuneConfig(method="dadt"), "hdl32") == PROFILES["hdl32"].elevations_deg
+    assert (
+        source_elevations(FinetuneConfig(method="dadt"), "hdl32")
+        == PROFILES["hdl32"].elevations_deg
+    )
     assert source_elevations(FinetuneConfig(method="dadt"), "some_lidar") is None
     with pytest.raises(ValueError, match="elevation table"):
         source_elevations(FinetuneConfig(method="dadt", plbg_select="match"), "some_lidar")
@@ -131,11 +142,18 @@ def test_teacher_height_align_shifts_only_the_teachers_cloud(pretrained, target_
     frames = target_frames[:2]
     off = FinetuneConfig(method="dadt", teacher_height="off")
     assert teacher_z_shift(off, frames, "vlp16") == 0.0
-    assert teacher_z_shift(FinetuneConfig(method="vanilla", teacher_height="align"), frames, "vlp16") == 0.0
+    assert (
+        teacher_z_shift(FinetuneConfig(method="vanilla", teacher_height="align"), frames, "vlp16")
+        == 0.0
+    )
     given = FinetuneConfig(method="dadt", teacher_height="align", target_mount_height=2.0)
-    assert teacher_z_shift(given, frames, "vlp16") == pytest.approx(2.0 - PROFILES["vlp16"].mount_height)
+    assert teacher_z_shift(given, frames, "vlp16") == pytest.approx(
+        2.0 - PROFILES["vlp16"].mount_height
+    )
     # estimated: the simulated HDL-32E sits 1.84 m up, the VLP-16 source 1.8 m
-    estimated = teacher_z_shift(FinetuneConfig(method="dadt", teacher_height="align"), frames, "vlp16")
+    estimated = teacher_z_shift(
+        FinetuneConfig(method="dadt", teacher_height="align"), frames, "vlp16"
+    )
     assert estimated == pytest.approx(1.84 - 1.8, abs=0.06)
     with pytest.raises(ValueError, match="mounting height"):
         teacher_z_shift(FinetuneConfig(method="dadt", teacher_height="align"), frames, "some_lidar")
@@ -161,13 +179,22 @@ def test_teacher_height_align_shifts_only_the_teachers_cloud(pretrained, target_
     np.testing.assert_array_equal(moved["points"], plain["points"])  # the student's view
     lo, hi = point_range[2], point_range[5]
     still_inside = plain["teacher_points"][:, 2] + 0.3 < hi
-    np.testing.assert_allclose(moved["teacher_points"][:, 2], plain["teacher_points"][still_inside, 2] + 0.3, atol=1e-6)
+    np.testing.assert_allclose(
+        moved["teacher_points"][:, 2], plain["teacher_points"][still_inside, 2] + 0.3, atol=1e-6
+    )
     assert (moved["teacher_points"][:, 2] >= lo).all()
 
     model, meta = load_checkpoint(pretrained)
     config = FinetuneConfig(
-        method="dadt", teacher_height="align", target_mount_height=2.3, steps=2, batch_size=2, validations=1
+        method="dadt",
+        teacher_height="align",
+        target_mount_height=2.3,
+        steps=2,
+        batch_size=2,
+        validations=1,
     )
     result = finetune((model, meta), target_frames, config, tmp_path, progress=False)
     assert result.teacher_z_shift == pytest.approx(0.5)
-    assert json.loads((tmp_path / "result.json").read_text())["teacher_z_shift"] == pytest.approx(0.5)
+    assert json.loads((tmp_path / "result.json").read_text())["teacher_z_shift"] == pytest.approx(
+        0.5
+    )

@@ -92,9 +92,7 @@ def test_auto_measures_once_then_reads_the_cache(detector, tmp_path, monkeypatch
 def test_a_damaged_cache_is_measured_again(detector, tmp_path, monkeypatch):
     cache = tmp_path / "plans.json"
     cache.write_text("{not json")
-    monkeypatch.setattr(
-        serving, "measure_candidates", lambda *a, **k: {"torch-channels-last": 1.0}
-    )
+    monkeypatch.setattr(serving, "measure_candidates", lambda *a, **k: {"torch-channels-last": 1.0})
     plan = serving.prepare_for_inference(detector, "auto", threads=1, cache=cache)
     assert plan.backend == "torch" and plan.channels_last
     assert json.loads(cache.read_text())  # rewritten whole

@@ -113,9 +113,7 @@ class CloudSource:
             last = self.sent[-1]
             assert self.collector.wait_until(
                 lambda c: last in stamps_of(c, self.detections), 10.0
-            ), (
-                f"no detections for cloud {last}"
-            )
+            ), f"no detections for cloud {last}"
         stamp = stamp_to_ns(msg.header.stamp)
         self.publisher.publish(msg)
         self.sent.append(stamp)
@@ -187,9 +185,7 @@ def test_every_cloud_gets_detections_with_its_stamp_and_markers(ros_domain, chec
             source.warm_up()
             sent = source.stream(8)
             assert source.wait_all() == sent
-            assert collector.wait_until(
-                lambda c: set(sent) <= set(stamps_of(c, "/markers")), 5
-            )
+            assert collector.wait_until(lambda c: set(sent) <= set(stamps_of(c, "/markers")), 5)
             values = wait_diagnostics(collector, lambda v: int(v.get("processed", 0)) >= 9)
     for received in collector.messages(DETECTIONS):
         msg = received.msg
@@ -213,9 +209,7 @@ def test_every_cloud_gets_detections_with_its_stamp_and_markers(ros_domain, chec
 def test_hot_swap_mid_stream_loses_no_frame(ros_domain, tmp_path, checkpoint_v1):
     update = tiny_checkpoint(tmp_path / "v2.pt", seed=2, version="v2").read_bytes()
     with collecting(TOPICS) as collector:
-        updates = collector.node.create_publisher(
-            ModelUpdate, "/model_update", model_update_qos()
-        )
+        updates = collector.node.create_publisher(ModelUpdate, "/model_update", model_update_qos())
         with ros_process(node_argv(checkpoint_v1), ready="ready: serving v1") as node:
             # Back to back: whenever the swap lands, a frame is running or waiting.
             source = CloudSource(collector, period_s=0.0)
@@ -290,9 +284,7 @@ def test_bad_updates_are_refused_and_the_model_keeps_serving(ros_domain, tmp_pat
         ),
     }
     with collecting(TOPICS) as collector:
-        updates = collector.node.create_publisher(
-            ModelUpdate, "/model_update", model_update_qos()
-        )
+        updates = collector.node.create_publisher(ModelUpdate, "/model_update", model_update_qos())
         with ros_process(node_argv(checkpoint_v1), ready="ready: serving v1") as node:
             source = CloudSource(collector)
             source.warm_up()
@@ -365,9 +357,7 @@ def test_malformed_clouds_are_rejected_and_counted(ros_domain, checkpoint_v1):
 def test_services_reload_and_rollback_then_sigterm_exits_0(ros_domain, tmp_path, checkpoint_v1):
     update = tiny_checkpoint(tmp_path / "v2.pt", seed=2, version="v2").read_bytes()
     with collecting(TOPICS) as collector:
-        updates = collector.node.create_publisher(
-            ModelUpdate, "/model_update", model_update_qos()
-        )
+        updates = collector.node.create_publisher(ModelUpdate, "/model_update", model_update_qos())
         with ros_process(
             node_argv(checkpoint_v1), ready="ready: serving v1", stop_signal=signal.SIGTERM
         ) as node:
@@ -407,10 +397,19 @@ def test_z_shift_shows_the_model_the_cloud_from_another_height(ros_domain, check
             source.warm_up()
             (stamp,) = source.stream(1)
             source.wait_all()
-    msg = next(m.msg for m in collector.messages(DETECTIONS) if stamp_to_ns(m.msg.header.stamp) == stamp)
-    got = np.array([[d.bbox.center.position.x, d.bbox.center.position.y, d.bbox.center.position.z] for d in msg.detections])
+    msg = next(
+        m.msg for m in collector.messages(DETECTIONS) if stamp_to_ns(m.msg.header.stamp) == stamp
+    )
+    got = np.array(
+        [
+            [d.bbox.center.position.x, d.bbox.center.position.y, d.bbox.center.position.z]
+            for d in msg.detections
+        ]
+    )
     order = np.lexsort(expected.boxes[:, :2].T[::-1])
-    np.testing.assert_allclose(got[np.lexsort(got[:, :2].T[::-1])], expected.boxes[order, :3], atol=0.02)
+    np.testing.assert_allclose(
+        got[np.lexsort(got[:, :2].T[::-1])], expected.boxes[order, :3], atol=0.02
+    )
 
 
 def test_bad_parameters_exit_1_with_a_clear_error(ros_domain, checkpoint_v1, tmp_path):

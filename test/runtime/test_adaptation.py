@@ -126,7 +126,9 @@ def test_config_refuses_bad_values_with_one_clear_error():
         AdaptationConfig(target_mount_height=-1.0)
     options = AdaptationConfig(teacher_height="align").finetune_options()
     assert options["teacher_height"] == "align" and options["target_mount_height"] is None
-    assert AdaptationConfig(target_mount_height=2.1).finetune_options()["target_mount_height"] == 2.1
+    assert (
+        AdaptationConfig(target_mount_height=2.1).finetune_options()["target_mount_height"] == 2.1
+    )
 
 
 def test_finetune_options_are_accepted_by_the_tuner():

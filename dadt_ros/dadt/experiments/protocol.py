@@ -116,7 +116,13 @@ class Protocol:
         names = [t.name for t in self.targets]
         if len(set(names)) != len(names):
             raise ProtocolError(f"target names repeat: {names}")
-        for role in ("ablation_target", "lambda_target", "continual_a", "continual_b", "semi_target"):
+        for role in (
+            "ablation_target",
+            "lambda_target",
+            "continual_a",
+            "continual_b",
+            "semi_target",
+        ):
             if getattr(self, role) not in names:
                 raise ProtocolError(f"{role}={getattr(self, role)!r} is not a target {names}")
         for role in ("umap_target", "context_target"):

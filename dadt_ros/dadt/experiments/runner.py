@@ -153,7 +153,12 @@ def _mark(
         wanted = json.loads(json.dumps(protocol.to_json()))
         entry = protocols.get(name)
         if entry is None or entry.get("protocol") != wanted or entry.get("workers") != workers:
-            entry = {"protocol": wanted, "status": "running", "workers": workers, "workers_done": []}
+            entry = {
+                "protocol": wanted,
+                "status": "running",
+                "workers": workers,
+                "workers_done": [],
+            }
         others = {w for w in entry.get("workers_done", []) if w != worker}
         entry["workers_done"] = sorted(others | {worker} if finished else others)
         done = len(entry["workers_done"])

@@ -113,4 +113,3 @@ def pseudo_label(
         "kitti_3d_mod": {c: quality.get(c, {}).get("3d_r40", {}).get("moderate") for c in classes},
     }
     return out, stats
-
