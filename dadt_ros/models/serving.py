@@ -14,7 +14,6 @@ import hashlib
 import json
 import logging
 import os
-import statistics
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -97,15 +96,21 @@ class _TorchDense:
         return detector.head(features)
 
 
-def _median_ms(engine: Callable[[torch.Tensor], Any], canvas: torch.Tensor, repeats: int) -> float:
+def _fastest_ms(
+    engines: dict[str, Callable[[torch.Tensor], Any]], canvas: torch.Tensor, rounds: int
+) -> dict[str, float]:
+    """Each engine's fastest time (ms) over ``rounds``, taken in turns: on a shared CPU the
+    minimum approximates the uncontended cost, and turns spread any drift over all of them."""
+    best = dict.fromkeys(engines, float("inf"))
     with torch.no_grad():
-        engine(canvas)  # warm-up: the first call allocates and picks kernels
-        times = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            engine(canvas)
-            times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+        for engine in engines.values():
+            engine(canvas)  # warm-up: the first call allocates and picks kernels
+        for _ in range(rounds):
+            for name, engine in engines.items():
+                start = time.perf_counter()
+                engine(canvas)
+                best[name] = min(best[name], 1e3 * (time.perf_counter() - start))
+    return best
 
 
 def _plan_key(detector: Detector, threads: int) -> str:
@@ -165,19 +170,20 @@ def _write_plan(path: Path | None, key: str, plan: ServingPlan) -> None:
         log.debug("serving plan not cached: %s", exc)
 
 
-def measure_candidates(detector: Detector, threads: int, repeats: int = 3) -> dict[str, float]:
-    """Median dense-layer cost (ms) of each candidate on this machine, now."""
+def measure_candidates(detector: Detector, threads: int, rounds: int = 5) -> dict[str, float]:
+    """The dense-layer cost (ms, fastest of ``rounds``) of each candidate on this machine."""
     canvas = example_canvas(detector)
-    timings = {}
-    trial = copy.deepcopy(detector).eval()
-    for channels_last in (True, False):
-        trial.set_channels_last(channels_last)
-        name = "torch-channels-last" if channels_last else "torch-nchw"
-        timings[name] = _median_ms(_TorchDense(trial), canvas, repeats)
+    channels_last = copy.deepcopy(detector).eval()
+    channels_last.set_channels_last(True)
+    nchw = copy.deepcopy(detector).eval()
+    nchw.set_channels_last(False)
+    engines: dict[str, Callable[[torch.Tensor], Any]] = {
+        "torch-channels-last": _TorchDense(channels_last),
+        "torch-nchw": _TorchDense(nchw),
+    }
     if onnxruntime_available():
-        engine = OnnxDense(_TorchDenseModule(trial), canvas, threads)
-        timings["onnxruntime"] = _median_ms(engine, canvas, repeats)
-    return timings
+        engines["onnxruntime"] = OnnxDense(_TorchDenseModule(nchw), canvas, threads)
+    return _fastest_ms(engines, canvas, rounds)
 
 
 class _TorchDenseModule(torch.nn.Module):

@@ -74,7 +74,7 @@ def test_auto_measures_once_then_reads_the_cache(detector, tmp_path, monkeypatch
     cache = tmp_path / "plans.json"
     measured = []
 
-    def fake_measure(model, threads, repeats=3):
+    def fake_measure(model, threads, rounds=5):
         measured.append(threads)
         return {"torch-channels-last": 3.0, "torch-nchw": 2.0, "onnxruntime": 5.0}
 
@@ -100,6 +100,6 @@ def test_a_damaged_cache_is_measured_again(detector, tmp_path, monkeypatch):
 
 @needs_ort
 def test_measured_candidates_cover_every_engine(detector):
-    timings = serving.measure_candidates(detector, threads=1, repeats=1)
+    timings = serving.measure_candidates(detector, threads=1, rounds=1)
     assert set(timings) == {"torch-channels-last", "torch-nchw", "onnxruntime"}
     assert all(ms > 0 for ms in timings.values())
