@@ -38,7 +38,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--rate", type=float, default=10.0, help="cloud rate, Hz")
     parser.add_argument("--seconds", type=float, default=15.0, help="length of the idle phase")
     parser.add_argument("--method", default="dadt", choices=("dadt", "vanilla"))
-    parser.add_argument("--worker-threads", type=int, default=1)
+    parser.add_argument("--worker-threads", type=int, default=0, help="0: auto")
     parser.add_argument("--worker-nice", type=int, default=10)
     parser.add_argument("--timeout", type=float, default=1800.0, help="longest wait for the run")
     return parser.parse_args()

@@ -136,10 +136,12 @@ def bare_predict(checkpoint: Path, points: np.ndarray, threads: int, repeats: in
     """``Detector.predict`` alone, in this process: the floor of the node's latency."""
     import torch
 
-    from dadt_ros.models import load_checkpoint
+    from dadt_ros.compute.threads import inference_threads
+    from dadt_ros.models.serving import load_for_serving
 
-    torch.set_num_threads(threads)
-    model, _ = load_checkpoint(checkpoint)
+    torch.set_num_threads(threads or inference_threads())  # as the node picks them
+    model, _, plan = load_for_serving(checkpoint)
+    print(f"serving here: {plan.summary()}")
     model.predict([points], 0.3)
     times = []
     for _ in range(repeats):
@@ -274,7 +276,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--rate", type=float, default=10.0)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads of the node")
+    parser.add_argument("--threads", type=int, default=0, help="threads of the node (0: auto)")
     parser.add_argument("--frame", type=Path, default=None, help="a KITTI .bin cloud")
     parser.add_argument("--qos", choices=("sensor_data", "reliable"), default="sensor_data")
     return run(parser.parse_args())
