@@ -5,6 +5,8 @@ least one, at a lower scheduling priority so the inference threads win a shared 
 
 from __future__ import annotations
 
+import os
+
 from dadt_ros.compute.cpu import usable_cores
 
 #: Beyond 4 threads the dense layers of the shipped model gain little (measured: 1 -> 2 threads
@@ -28,10 +30,17 @@ def worker_threads(cores: int | None = None, beside_inference: bool = True) -> i
 
 
 def resolve_threads(requested: int, default: int) -> int:
-    """``requested`` when positive, else ``default`` (0 means "decide at run time")."""
+    """``requested`` when positive; else (0: "decide at run time") ``OMP_NUM_THREADS`` where the
+    environment sets it, as OpenMP programs read it, or ``default``."""
     if requested < 0:
         raise ValueError(f"threads must be >= 0 (0: decide at run time), got {requested}")
-    return requested if requested > 0 else default
+    if requested > 0:
+        return requested
+    try:
+        from_env = int(os.environ.get("OMP_NUM_THREADS", ""))
+    except ValueError:
+        from_env = 0
+    return from_env if from_env > 0 else default
 
 
 def apply_threads(threads: int) -> int:

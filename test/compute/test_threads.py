@@ -15,7 +15,13 @@ def test_inference_takes_up_to_four_cores_and_a_worker_the_rest():
     assert threads.worker_threads(16, beside_inference=False) == 16
 
 
-def test_zero_means_decide_and_negative_is_refused():
+def test_zero_means_decide_and_negative_is_refused(monkeypatch):
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    assert threads.resolve_threads(0, 3) == 3
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # what the environment says wins over the guess
+    assert threads.resolve_threads(0, 3) == 1
+    assert threads.resolve_threads(2, 3) == 2  # an explicit count wins over both
+    monkeypatch.setenv("OMP_NUM_THREADS", "lots")
     assert threads.resolve_threads(0, 3) == 3
     assert threads.resolve_threads(5, 3) == 5
     with pytest.raises(ValueError, match=">= 0"):
