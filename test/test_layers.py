@@ -19,11 +19,7 @@ PACKAGE_ROOT = Path(dadt_ros.__file__).resolve().parent
 LAYERS = ("core", "nodes", "bringup", "commands", "cli")  # lowest first
 #: Deliberate loops, each through one import inside a function: (importer, imported) -> why.
 #: Every entry must still exist (a stale one fails), so the list only ever names real edges.
-ALLOWED_EDGES = {
-    ("dadt_ros.dadt.experiments.registry", "dadt_ros.dadt.experiments.studies"): (
-        "experiments() imports the studies package so that each study registers itself"
-    ),
-}
+ALLOWED_EDGES: dict[tuple[str, str], str] = {}
 
 
 def module_name(path: Path, root: Path = PACKAGE_ROOT) -> str:

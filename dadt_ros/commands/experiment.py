@@ -6,6 +6,7 @@ import argparse
 import shlex
 from pathlib import Path
 
+from dadt_ros.dadt.experiments import studies as _studies  # noqa: F401  (registers them all)
 from dadt_ros.dadt.experiments.registry import experiments
 
 #: The registered experiments in order, and "all" (importing the registry needs no torch).

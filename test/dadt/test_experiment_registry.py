@@ -3,6 +3,7 @@ import json
 import pytest
 
 from dadt_ros.dadt.experiments import registry
+from dadt_ros.dadt.experiments import studies as _studies  # noqa: F401  (registers them all)
 from dadt_ros.dadt.experiments.protocol import quick_protocol
 from dadt_ros.dadt.experiments.registry import Experiment, experiments, register
 from dadt_ros.dadt.experiments.report import Section

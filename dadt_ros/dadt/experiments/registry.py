@@ -54,10 +54,9 @@ def register(experiment: Experiment) -> Experiment:
 
 
 def experiments() -> dict[str, Experiment]:
-    """Every registered experiment by name, in their order (importing the studies registers
-    them)."""
-    import dadt_ros.dadt.experiments.studies  # noqa: F401
-
+    """Every registered experiment by name, in their order. Importing
+    :mod:`dadt_ros.dadt.experiments.studies` registers the project's own, as importing the model
+    components registers theirs: this module imports none of them, so it has no import loop."""
     return dict(sorted(_EXPERIMENTS.items(), key=lambda item: item[1].position))
 
 

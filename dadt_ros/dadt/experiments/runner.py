@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from dadt_ros.dadt.experiments import studies as _studies  # noqa: F401  (registers them all)
 from dadt_ros.dadt.experiments.cells import CellRunner, CellStore, atomic_write_json
 from dadt_ros.dadt.experiments.claims import Claims
 from dadt_ros.dadt.experiments.protocol import REAL_BLOCK, SOURCE_BEAMS, VAL_FRACTION, Protocol
