@@ -90,6 +90,20 @@ def _architecture(config: dict[str, Any]) -> dict[str, Any]:
     return section
 
 
+def _park(model: Any) -> None:
+    """A model kept only for rollback lets go of its serving engine: an ONNX Runtime session
+    holds tens of MB of arena (measured in the soak: +100 MB per kept session). A frame still
+    running on it keeps the engine it started with."""
+    if isinstance(model, Detector):
+        model.set_dense_engine(None)
+
+
+def _unpark(model: Any) -> None:
+    """Prepare a model served again as its plan says (it serves in PyTorch until then)."""
+    if isinstance(model, Detector) and model.dense_engine is None and model.serving_plan:
+        prepare_for_inference(model)
+
+
 class ModelHolder:
     """Current and previous model, swap history, and update counters (thread-safe)."""
 
@@ -142,7 +156,9 @@ class ModelHolder:
         with self._lock:
             old = self._state[0]
             self._state = (LoadedModel(model, version, meta), old)
-            return self._record(version, old.version, kind, validated_s)
+            record = self._record(version, old.version, kind, validated_s)
+        _park(old.model)
+        return record
 
     def rollback(self) -> SwapRecord:
         """Serve the previous model again (the current one becomes the previous, so a second
@@ -154,7 +170,10 @@ class ModelHolder:
                     f"no previous model to roll back to (serving {current.version})"
                 )
             self._state = (previous, current)
-            return self._record(previous.version, current.version, "rollback", 0.0)
+            record = self._record(previous.version, current.version, "rollback", 0.0)
+        _park(current.model)
+        _unpark(previous.model)
+        return record
 
     def _record(self, version: str, previous: str, kind: str, validated_s: float) -> SwapRecord:
         record = SwapRecord(version, previous, kind, time.monotonic(), validated_s)

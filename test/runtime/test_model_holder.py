@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 import torch
 
+from dadt_ros.compute.onnx_dense import onnxruntime_available
+from dadt_ros.compute.options import ComputeOptions, set_current_options
 from dadt_ros.models import CheckpointError
 from dadt_ros.runtime.latest_slot import LatestSlot
 from dadt_ros.runtime.model_holder import (
@@ -284,3 +286,21 @@ def test_worker_finishes_a_frame_on_its_model_when_a_swap_lands_mid_frame():
     assert [r.version for r in new_models] == ["v2"] and new_models[0].gap_s >= 0
     assert worker.errors == 1 and isinstance(errors[0], ValueError)
     assert worker.processed == 3 and slot.skipped == 0
+
+
+@pytest.mark.skipif(not onnxruntime_available(), reason="onnxruntime not installed")
+def test_the_model_kept_for_rollback_lets_go_of_its_engine_until_served_again(tmp_path):
+    set_current_options(ComputeOptions(backend="onnxruntime"))
+    try:
+        holder = ModelHolder.from_checkpoint(tiny_checkpoint(tmp_path / "v1.pt", 1, "v1"))
+        first, _ = holder.current()
+        data = tiny_checkpoint(tmp_path / "v2.pt", seed=2, version="v2").read_bytes()
+        second, meta = holder.load_update(data)
+        assert first.dense_engine is not None and second.dense_engine is not None
+        holder.swap(second, "v2", meta)
+        assert first.dense_engine is None and second.dense_engine is not None
+        holder.rollback()
+        assert first.dense_engine is not None and second.dense_engine is None
+        assert len(first.predict([synthetic_frames(1, seed=0)[0].points])) == 1
+    finally:
+        set_current_options(ComputeOptions())
