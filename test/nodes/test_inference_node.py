@@ -371,10 +371,13 @@ def test_services_reload_and_rollback_then_sigterm_exits_0(ros_domain, tmp_path,
             assert reload.success and reload.message.endswith("v2 -> v1"), reload.message
             rollback = call(collector, "rollback")
             assert rollback.success and rollback.message == "rolled back v1 -> v2"
-            values = wait_diagnostics(collector, lambda v: v.get("model_version") == "v2")
+            # model_version was v2 before the reload too: wait for the diagnostics after all three
+            values = wait_diagnostics(
+                collector, lambda v: v.get("model_version") == "v2" and v.get("swaps") == "3"
+            )
             source = CloudSource(collector)
             source.warm_up()
-    assert values["updates_accepted"] == "2" and values["swaps"] == "3"  # update, reload, rollback
+    assert values["updates_accepted"] == "2"  # the update, then the reload
 
 
 def test_z_shift_shows_the_model_the_cloud_from_another_height(ros_domain, checkpoint_v1):
