@@ -6,6 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
+from dadt_ros.commands._argtypes import positive_int
 from dadt_ros.compute.options import add_compute_arguments
 
 
@@ -25,16 +26,6 @@ def unit_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}")
-    return value
-
-
-def batch_size(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
     return value
 
 
@@ -70,7 +61,7 @@ def add_model_data_arguments(parser: argparse.ArgumentParser) -> None:
         help="drop detections scoring below T (default: the model's own threshold)",
     )
     parser.add_argument(
-        "--batch-size", type=batch_size, default=1, metavar="N", help="clouds per forward pass"
+        "--batch-size", type=positive_int, default=1, metavar="N", help="clouds per forward pass"
     )
     add_compute_arguments(parser)
 
