@@ -112,11 +112,15 @@ class ManagedNode(LifecycleNode):
         self.active = False
         self.active_subscriptions: list[Any] = []
 
+    # The two hooks each node defines (rclpy's LifecycleNode cannot also take ABCMeta).
+
     def _configure(self) -> None:
-        raise NotImplementedError
+        """Check parameters, load the model, create publishers and services (the node's own)."""
+        raise NotImplementedError(f"{type(self).__name__} must define _configure")
 
     def _release(self) -> None:
-        raise NotImplementedError
+        """Undo :meth:`_configure`: stop threads, drop the model, publishers and services."""
+        raise NotImplementedError(f"{type(self).__name__} must define _release")
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
