@@ -25,7 +25,13 @@ from typing import Any
 import numpy as np
 
 from dadt_ros.dadt.experiments.claims import Claims
-from dadt_ros.dadt.experiments.protocol import VAL_FRACTION, Protocol, ProtocolError
+from dadt_ros.dadt.experiments.protocol import (
+    VAL_FRACTION,
+    WHOLE_PART,
+    Protocol,
+    ProtocolError,
+    Target,
+)
 from dadt_ros.dadt.experiments.scoring import evaluate_on, pseudo_label
 from dadt_ros.dadt.experiments.targets import TargetData, load_target, semi_pool
 from dadt_ros.dadt.options import BY_NAME as OPTION_NAMES
@@ -42,6 +48,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "no_lo": {"method": "dadt", "use_lo": False},
     "no_lc": {"method": "dadt", "use_lc": False},
     "dadt_height": {"method": "dadt", "teacher_height": "align"},
+    # What a user gets from ``dadt finetune``: the pre-trained head and the tuner's own rules.
+    "vanilla_keep": {"method": "vanilla", "head": "keep", "rules": "user"},
+    "dadt_keep": {"method": "dadt", "head": "keep", "rules": "user", "teacher_height": "auto"},
 }
 
 
@@ -84,10 +93,14 @@ class CellSpec:
     pseudo_from: str | None = None
     label: str = ""
     keep_checkpoint: bool = False
+    #: "paper": the paper's training rules (:data:`PAPER_RULES`); "user": the tuner's defaults,
+    #: what ``dadt finetune`` does (early stopping, checkpoint rule, camera view).
+    rules: str = "paper"
 
     @property
     def key(self) -> str:
-        return f"{self.experiment}__{self.target}__{self.variant}__n{self.frames}__s{self.seed}"
+        frames = "all" if self.frames == WHOLE_PART else self.frames
+        return f"{self.experiment}__{self.target}__{self.variant}__n{frames}__s{self.seed}"
 
 
 #: The CellSpec fields that are finetuning options, passed to the tuner as they are.
@@ -110,6 +123,16 @@ def variant_spec(
     options = {**VARIANTS[base or variant], **extra}
     options.setdefault("eval_targets", (target,))
     return CellSpec(experiment, target, variant, frames, seed, **options)
+
+
+def target_identity(target: Target) -> dict[str, Any]:
+    """What of a target decides a cell's result; the fold fields only where it is a fold, so
+    the cells computed before folds existed keep their ids."""
+    fields = asdict(target)
+    if not target.folds:
+        for key in ("folds", "fold", "guard"):
+            fields.pop(key)
+    return fields
 
 
 def atomic_write_json(path: Path, data: Any) -> None:
@@ -250,7 +273,13 @@ class CellRunner:
         fields = asdict(spec)
         for key in ("experiment", "label", "keep_checkpoint"):
             fields.pop(key)
-        for key, default in (("lambda_o", 1.0), ("lambda_c", 1.0), ("teacher_height", "off")):
+        defaults = (
+            ("lambda_o", 1.0),
+            ("lambda_c", 1.0),
+            ("teacher_height", "off"),
+            ("rules", "paper"),
+        )
+        for key, default in defaults:
             if fields[key] == default:  # added later: at their default, hashes stay
                 fields.pop(key)
         fields["new_head"] = fields.pop("head") == "new"  # hashed under its former name
@@ -263,7 +292,7 @@ class CellRunner:
             "validations": p.validations,
             "val_fraction": VAL_FRACTION,
             "eval_in_camera_view": p.eval_in_camera_view,
-            "targets": [asdict(p.target(n)) for n in sorted(names)],
+            "targets": [target_identity(p.target(n)) for n in sorted(names)],
             "real_eval_frames": p.real_eval_frames,
         }
         if spec.pool == "semi":
@@ -350,7 +379,8 @@ class CellRunner:
         from dadt_ros.dadt.experiments.protocol import sample_positions
 
         pool = self.pool(spec)
-        positions = sample_positions(len(pool), spec.frames, spec.seed)
+        count = len(pool) if spec.frames == WHOLE_PART else spec.frames
+        positions = sample_positions(len(pool), count, spec.seed)
         train, val = split_frames_for([pool[i] for i in positions], spec.seed)
         if spec.pseudo_from is None:
             return train, val, [], None
@@ -375,7 +405,7 @@ class CellRunner:
         target = self.target_data(spec.target).target
         return FinetuneConfig(
             **{name: getattr(spec, name) for name in SPEC_OPTIONS},
-            **PAPER_RULES,
+            **(PAPER_RULES if spec.rules == "paper" else {}),
             source_beams=target.source_beams,
             steps=self.protocol.steps,
             batch_size=self.protocol.batch_size,

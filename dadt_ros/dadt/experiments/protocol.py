@@ -8,6 +8,7 @@ drive 0005), :func:`quick_protocol` a minutes-long version of every experiment f
 from __future__ import annotations
 
 import tarfile
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,13 @@ VAL_FRACTION = 0.2
 #: Real KITTI 0005 is split by time in blocks of this many frames (even blocks finetune, odd
 #: blocks evaluate), so neighbouring, nearly identical scans do not sit on both sides.
 REAL_BLOCK = 11
+#: Real KITTI 0005 cross-validated over time (:func:`fold_split`): this many folds ...
+REAL_FOLDS = 4
+#: ... each dropping from its finetune part the frames this close to an evaluated frame: at
+#: 10 Hz a neighbouring scan shows nearly the same scene.
+REAL_GUARD = 2
+#: A frame count meaning "every frame of the finetune part" (the real folds' cells).
+WHOLE_PART = 0
 REAL_ARCHIVE = Path("kitti_0005") / "kitti_0005_train.tar.xz"
 #: ST3D keeps pseudo boxes of score >= 0.6 (Yang et al., CVPR 2021, sec. 4.1).
 PSEUDO_SCORE = 0.6
@@ -38,8 +46,9 @@ class Target:
     """One target domain: where its finetune pool and held-out evaluation frames come from and
     how it is scored. ``kind`` is ``"sim"`` (made with :func:`ensure_simulated`; pool and
     evaluation are different seeds, so different scenes) or ``"real"`` (KITTI 0005 split by
-    :func:`block_split`). ``metrics[0]`` is what the tuner validates on. ``fov_only``: the frames
-    are cropped to camera 2's view when read (real KITTI labels only that view)."""
+    :func:`block_split`, or with ``folds`` > 0 fold ``fold`` of :func:`fold_split`).
+    ``metrics[0]`` is what the tuner validates on. ``fov_only``: the frames are cropped to
+    camera 2's view when read (real KITTI labels only that view)."""
 
     name: str
     kind: str
@@ -54,13 +63,21 @@ class Target:
     eval_seed: int = 1
     fov_only: bool = False
     source_beams: int = SOURCE_BEAMS
+    folds: int = 0
+    fold: int = 0
+    guard: int = REAL_GUARD
 
     def __post_init__(self) -> None:
         if self.kind not in ("sim", "real"):
             raise ProtocolError(f"target {self.name}: kind must be 'sim' or 'real'")
         if not self.metrics or set(self.metrics) - {"kitti", "waymo"}:
             raise ProtocolError(f"target {self.name}: metrics must be kitti and/or waymo")
-        if not self.frame_counts or min(self.frame_counts) < 2:
+        if self.folds:
+            if self.kind != "real" or not 0 <= self.fold < self.folds or self.guard < 0:
+                raise ProtocolError(f"target {self.name}: folds need a real target, 0 <= fold")
+            if self.frame_counts != (WHOLE_PART,):
+                raise ProtocolError(f"target {self.name}: a fold trains on its whole part")
+        elif not self.frame_counts or min(self.frame_counts) < 2:
             raise ProtocolError(f"target {self.name}: frame counts must be >= 2 (one validates)")
         if self.kind == "sim" and max(self.frame_counts) > self.pool_frames:
             raise ProtocolError(
@@ -169,6 +186,10 @@ class Protocol:
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
 
+    def fold_targets(self) -> tuple[Target, ...]:
+        """The real targets that are folds of a cross-validation, in fold order."""
+        return tuple(t for t in self.targets if t.folds)
+
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Protocol:
         values = dict(data)
@@ -230,10 +251,32 @@ def full_protocol(
                 eval_frames=66,
                 fov_only=True,
             ),
+            *real_fold_targets(),
         ),
         seeds=tuple(seeds),
         steps=steps,
         batch_size=batch_size,
+    )
+
+
+def real_fold_targets(folds: int = REAL_FOLDS) -> tuple[Target, ...]:
+    """KITTI 0005 cross-validated by time (:func:`fold_split`), Car only: each fold finetunes on
+    every frame of its finetune part and is scored on its evaluation part."""
+    return tuple(
+        Target(
+            f"real_kitti_f{fold}",
+            "real",
+            ("kitti",),
+            (WHOLE_PART,),
+            ("Car",),
+            sensor="hdl64",
+            pool_frames=0,
+            eval_frames=0,
+            fov_only=True,
+            folds=folds,
+            fold=fold,
+        )
+        for fold in range(folds)
     )
 
 
@@ -244,7 +287,9 @@ def quick_protocol(seeds: tuple[int, ...] = (0,), steps: int = 3, batch_size: in
     targets = tuple(
         replace(t, frame_counts=(4, 8)) if t.kind == "real" else replace(t, **small)
         for t in full.targets
+        if not t.folds
     )
+    targets += full.fold_targets()[:2]  # two of the folds: the plumbing, not the table
     return replace(
         full,
         targets=targets,
@@ -286,6 +331,29 @@ def block_split(num_frames: int, block: int = REAL_BLOCK) -> tuple[list[int], li
         raise ProtocolError(f"{num_frames} frames do not make two blocks of {block}")
     finetune = [i for i in range(num_frames) if (i // block) % 2 == 0]
     evaluate = [i for i in range(num_frames) if (i // block) % 2 == 1]
+    return finetune, evaluate
+
+
+def fold_split(
+    has_class: Sequence[bool], folds: int, fold: int, guard: int = REAL_GUARD
+) -> tuple[list[int], list[int]]:
+    """Cross-validation over time. The frames holding the scored class and the other frames are
+    each cut into ``folds`` runs of consecutive frames; fold ``fold`` evaluates on the
+    ``fold``-th run of both (so every fold's evaluation part holds the class) and finetunes on
+    every frame more than ``guard`` frames away from an evaluated one. Returns (finetune,
+    evaluate) positions."""
+    with_class = [i for i, has in enumerate(has_class) if has]
+    without = [i for i, has in enumerate(has_class) if not has]
+    if not 0 <= fold < folds or len(with_class) < folds:
+        raise ProtocolError(
+            f"{len(with_class)} frames hold the class: too few for fold {fold} of {folds}"
+        )
+    runs = [
+        np.array_split(np.asarray(part, dtype=int), folds)[fold] for part in (with_class, without)
+    ]
+    evaluate = sorted(int(i) for run in runs for i in run)
+    near = {j for i in evaluate for j in range(i - guard, i + guard + 1)}
+    finetune = [i for i in range(len(has_class)) if i not in near]
     return finetune, evaluate
 
 

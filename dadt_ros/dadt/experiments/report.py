@@ -67,8 +67,9 @@ class Gap:
         return f"{self.wins}/{self.pairs}" if self.pairs else "n/a"
 
 
-def compare(base: Mapping[int, float | None], other: Mapping[int, float | None]) -> Gap:
-    """Gap of ``other`` over ``base``, both ``seed -> value``."""
+def compare(base: Mapping[Any, float | None], other: Mapping[Any, float | None]) -> Gap:
+    """Gap of ``other`` over ``base``, both ``seed -> value`` (or any pairing key, e.g. fold and
+    seed)."""
     a, b = aggregate(base.values()), aggregate(other.values())
     if a.mean is None or b.mean is None:
         return Gap(None, None, None)

@@ -218,6 +218,12 @@ def protocol_rows(protocol: Protocol) -> list[tuple[str, str]]:
                 f"sim {t.sensor}, location shift {t.location_shift}; pool {t.pool_frames} frames "
                 f"(seed {t.pool_seed}), evaluation {t.eval_frames} frames (seed {t.eval_seed})"
             )
+        elif t.folds:
+            where = (
+                f"real KITTI 0005 ({t.sensor}), camera view; fold {t.fold} of {t.folds} by time "
+                f"(Car frames and the others each cut into {t.folds} runs; guard {t.guard} "
+                "frames); finetunes on its whole finetune part"
+            )
         else:
             count = "all" if p.real_eval_frames is None else f"last {p.real_eval_frames}"
             where = (

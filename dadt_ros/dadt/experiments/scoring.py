@@ -67,7 +67,44 @@ def evaluate_on(
         scored = score_predictions(frames, detections, metric, classes, fov_only=fov_only)
         results[metric] = {"classes": scored["classes"], "ceiling": scored["ceiling"]}
     results["summary"] = summarise(results, classes)
+    if data.target.folds:  # a fold's detections are pooled with the other folds' (pooled_score)
+        results["detections"] = {
+            f.frame_id: detections_json(d) for f, d in zip(frames, detections, strict=True)
+        }
     return results
+
+
+def detections_json(detections: Detections) -> dict[str, list]:
+    return {
+        "boxes": np.round(detections.boxes, 4).tolist(),
+        "names": [str(n) for n in detections.names],
+        "scores": np.round(detections.scores, 5).tolist(),
+    }
+
+
+def pooled_score(
+    parts: Sequence[tuple[TargetData, dict[str, Any]]], fov_only: bool
+) -> dict[str, float | None]:
+    """Cross-validation's pooled score: every part's evaluation frames scored at once, each
+    with the detections its own fold's model made (``(target data, stored eval)`` pairs), so
+    the AP has every fold's objects behind it rather than one fold's few."""
+    from dadt_ros.eval.runner import score_predictions
+
+    frames: list[LabelledFrame] = []
+    detections: list[Detections] = []
+    for data, stored in parts:
+        by_id = stored["detections"]
+        for frame in data.evaluation:
+            if frame.frame_id not in by_id:
+                raise KeyError(f"{data.target.name}: no stored detections of {frame.frame_id}")
+            frames.append(labels_only(frame))
+            d = by_id[frame.frame_id]
+            detections.append(
+                Detections(np.asarray(d["boxes"]).reshape(-1, 7), d["names"], d["scores"])
+            )
+    classes = parts[0][0].target.classes
+    results = {"kitti": score_predictions(frames, detections, "kitti", classes, fov_only=fov_only)}
+    return summarise(results, classes)
 
 
 def pseudo_label(

@@ -12,6 +12,7 @@ from dadt_ros.dadt.experiments.protocol import (
     ProtocolError,
     Target,
     block_split,
+    fold_split,
     real_kitti_root,
     sample_positions,
 )
@@ -65,6 +66,18 @@ def real_split(
     return dataset, finetune, evaluate
 
 
+def real_folds(root: str | Path, target: Target) -> tuple[KittiDataset, list[int], list[int]]:
+    """KITTI 0005 split as fold ``target.fold`` of :func:`fold_split`, stratified on the
+    frames whose label file holds ``target.classes[0]`` (Car)."""
+    dataset = KittiDataset(root, fov_only=target.fov_only)
+    scored = target.classes[0]
+    has_class = [label_counts(dataset, [i]).get(scored, 0) > 0 for i in range(len(dataset))]
+    finetune, evaluate = fold_split(has_class, target.folds, target.fold, target.guard)
+    if not any(has_class[i] for i in finetune):
+        raise ProtocolError(f"{root}: fold {target.fold}'s finetune part holds no {scored}")
+    return dataset, finetune, evaluate
+
+
 def load_target(protocol: Protocol, name: str, progress: bool = True) -> TargetData:
     """Simulate (once, cached) or locate the target's frames."""
     target = protocol.target(name)
@@ -82,7 +95,10 @@ def load_target(protocol: Protocol, name: str, progress: bool = True) -> TargetD
             target, pool, evaluation, {"pool": str(pool_root), "evaluation": str(eval_root)}, counts
         )
     root = real_kitti_root(protocol)
-    dataset, finetune, evaluate = real_split(root, fov_only=target.fov_only)
+    if target.folds:
+        dataset, finetune, evaluate = real_folds(root, target)
+    else:
+        dataset, finetune, evaluate = real_split(root, fov_only=target.fov_only)
     if protocol.real_eval_frames is not None:
         evaluate = evaluate[-protocol.real_eval_frames :]  # the last frames: where Cars are
     counts = {

@@ -9,8 +9,19 @@ from dadt_ros.dadt.experiments.studies import (
     height,
     lambdas,
     real,
+    real_folds,
     semi,
     table1,
 )
 
-__all__ = ["ablation", "continual", "figures", "height", "lambdas", "real", "semi", "table1"]
+__all__ = [
+    "ablation",
+    "continual",
+    "figures",
+    "height",
+    "lambdas",
+    "real",
+    "real_folds",
+    "semi",
+    "table1",
+]
