@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 from dadt_ros.commands._argtypes import positive_int
@@ -62,6 +63,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="score the KITTI result files PRED_DIR/<frame id>.txt (label_2 columns plus a "
         "score, as `dadt detect` or OpenPCDet write them) instead of running a model; every "
         "selected frame needs a file (empty: no detections)",
+    )
+    parser.add_argument(
+        "--errors",
+        action="store_true",
+        help="also break each class's boxes down: centre, z, size and yaw errors of the boxes "
+        "found, and the 3D/BEV AP with each of those taken from the ground truth "
+        "(dadt_ros.eval.box_errors)",
     )
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
     parser.set_defaults(func=handler)
@@ -162,7 +170,33 @@ def score_result_files(args: argparse.Namespace) -> dict:
         ]
     result = score_predictions(frames, detections, args.metric, CLASS_NAMES, fov_only=args.fov_only)
     result["predictions"] = str(args.pred)
+    if args.errors:
+        result["box_errors"] = breakdowns(frames, detections, CLASS_NAMES, args.fov_only)
     return result
+
+
+def breakdowns(
+    frames: list, detections: list, classes: Sequence[str], fov_only: bool
+) -> dict[str, dict]:
+    """:func:`~dadt_ros.eval.box_errors.box_error_breakdown` of every class with ground truth."""
+    from dadt_ros.eval.box_errors import box_error_breakdown
+
+    present = {str(n) for f in frames for n in f.names}
+    return {
+        c: box_error_breakdown(frames, detections, c, fov_only=fov_only)
+        for c in classes
+        if c in present
+    }
+
+
+def show(result: dict, as_json: bool) -> str:
+    if as_json:
+        return json.dumps(result)
+    from dadt_ros.eval.box_errors import format_breakdown
+
+    parts = [format_table(result)]
+    parts += [format_breakdown(b) for b in result.get("box_errors", {}).values()]
+    return "\n\n".join(parts)
 
 
 def handler(args: argparse.Namespace) -> int:
@@ -171,7 +205,7 @@ def handler(args: argparse.Namespace) -> int:
         if given:
             raise ValueError(f"--pred scores result files without a model: drop {', '.join(given)}")
         result = score_result_files(args)
-        print(json.dumps(result) if args.json else format_table(result))
+        print(show(result, args.json))
         return 0
     return _run_model(args)
 
@@ -180,7 +214,7 @@ def _run_model(args: argparse.Namespace) -> int:
     from dadt_ros.beams.low_beam import low_beam_frames
     from dadt_ros.beams.mounting import HeightShiftedModel, estimate_mount_height
     from dadt_ros.data.loading import load_frames
-    from dadt_ros.eval.runner import PointDetector, evaluate_model
+    from dadt_ros.eval.runner import PointDetector, predict_labels_only, score_predictions
     from dadt_ros.models.pretrained import default_checkpoint_path
     from dadt_ros.models.serving import load_for_serving
     from dadt_ros.sim.profiles import PROFILES
@@ -211,19 +245,26 @@ def _run_model(args: argparse.Namespace) -> int:
         else:
             shift = {"z_shift": args.z_shift}
         model = HeightShiftedModel(model, shift["z_shift"])
-    result = evaluate_model(
+    gt_frames, detections, seconds = predict_labels_only(
         model,
         frames,
-        args.metric,
-        args.fov_only,
+        fov_only=args.fov_only,
         score_threshold=args.score_threshold,
         batch_size=args.batch_size,
         progress=not args.json,
     )
+    from dadt_ros.boxes import CLASS_NAMES
+
+    classes = tuple(getattr(detector, "class_names", ())) or CLASS_NAMES
+    result = score_predictions(gt_frames, detections, args.metric, classes, fov_only=args.fov_only)
+    result["seconds"] = seconds
+    result["frames_per_s"] = len(gt_frames) / max(seconds, 1e-9)
+    if args.errors:
+        result["box_errors"] = breakdowns(gt_frames, detections, classes, args.fov_only)
     result["checkpoint"] = str(Path(checkpoint))
     if shift is not None:
         result["height"] = shift
     if low_beam:
         result["plbg"] = {"match": args.plbg_match, "beams": args.plbg_beams}
-    print(json.dumps(result) if args.json else format_table(result))
+    print(show(result, args.json))
     return 0

@@ -358,6 +358,12 @@ def test_eval_pred_perfect_files_reach_the_ceiling_and_threshold_filters(
     assert main([*data, "--score-threshold", "0.6"]) == 0  # every detection dropped
     dropped = json.loads(capsys.readouterr().out)["classes"]["Car"]["3d_r40"]
     assert set(dropped.values()) == {0.0}
+    assert main([*data, "--fov-only", "--errors", "--json"]) == 0
+    breakdown = json.loads(capsys.readouterr().out)["box_errors"]["Car"]
+    assert breakdown["errors"]["pairs"] == breakdown["ground_truth"] > 0
+    assert breakdown["errors"]["length_m"]["median_abs"] == pytest.approx(0.0, abs=1e-3)
+    assert main([*data[:-1], "--errors"]) == 0  # the table, then one breakdown per class
+    assert capsys.readouterr().out.count("all from truth") == 3
 
 
 def test_eval_pred_bad_files_and_options_fail_clearly(sim_root, tiny_checkpoint, tmp_path, capsys):

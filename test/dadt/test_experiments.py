@@ -17,6 +17,7 @@ from dadt_ros.dadt.experiments.protocol import (
     Protocol,
     ProtocolError,
     block_split,
+    fold_split,
     quick_protocol,
     sample_positions,
 )
@@ -41,6 +42,8 @@ def small_protocol(real_root: Path) -> Protocol:
     targets = tuple(
         replace(t, **sim, source_beams=8)
         if t.kind == "sim"
+        else replace(t, source_beams=8)
+        if t.folds
         else replace(t, frame_counts=(2,), source_beams=8)
         for t in quick.targets
     )
@@ -96,7 +99,16 @@ def quick_run(tmp_path_factory):
 def test_quick_run_writes_every_experiments_cells(quick_run):
     cells = CellStore(quick_run["out"]).all()
     experiments = {c["experiment"] for c in cells.values()}
-    assert experiments == {"table1", "real", "ablation", "lambdas", "height", "continual", "semi"}
+    assert experiments == {
+        "table1",
+        "real",
+        "real_folds",
+        "ablation",
+        "lambdas",
+        "height",
+        "continual",
+        "semi",
+    }
     # the teacher-height row moves the teacher to the Pandar40's 1.6 m above the VLP-16's road
     height = cells["height__sim_waymo__dadt_height__n2__s0"]
     assert height["spec"]["teacher_height"] == "align" and height["reused_from"] is None
@@ -149,6 +161,53 @@ def test_quick_run_writes_every_experiments_cells(quick_run):
     assert not (quick_run["out"] / "work").exists()
 
 
+def test_real_folds_keep_the_head_use_the_tuners_rules_and_pool_the_folds(quick_run):
+    cells = CellStore(quick_run["out"]).all()
+    folds = [t.name for t in quick_run["protocol"].fold_targets()]
+    assert len(folds) == 2
+    for fold in folds:
+        cell = cells[f"real_folds__{fold}__dadt_keep__nall__s0"]
+        assert cell["spec"]["head"] == "keep" and cell["spec"]["rules"] == "user"
+        assert cell["spec"]["teacher_height"] == "auto"
+        # the whole finetune part, and nothing of the scored frames or their guard
+        used = set(cell["train"]["train_ids"]) | set(cell["train"]["val_ids"])
+        scored = set(cell["eval"][fold]["detections"])
+        assert scored and not used & scored
+        assert cell["finetune"]["kept"] in ("best", "last")
+    report = (quick_run["out"] / "report.md").read_text()
+    assert "## Real KITTI 0005, cross-validated" in report
+    assert "**Pooled over the folds" in report and "Targets:" in report
+    results = json.loads((quick_run["out"] / "results.json").read_text())
+    pooled = results["experiments"]["real_folds"]["real_folds"]["3D"]["pooled"]
+    assert pooled["dadt_keep"]["n"] == 1 and pooled["direct"]["n"] == 1
+    breakdown = results["experiments"]["real_folds"]["real_folds"]["box_errors"]["dadt_keep"]
+    assert breakdown["class"] == "Car" and "all" in breakdown["oracle_ap_moderate"]
+    assert "Where the Car AP goes" in report
+
+
+def test_pooled_score_scores_every_folds_frames_with_its_own_detections(quick_run, monkeypatch):
+    from dadt_ros.dadt.experiments.scoring import detections_json, pooled_score
+    from dadt_ros.dadt.experiments.targets import load_target
+    from dadt_ros.data.frame import Detections
+
+    monkeypatch.setenv("DADT_CACHE", str(quick_run["cache"]))
+    protocol = quick_run["protocol"]
+    parts = []
+    for target in protocol.fold_targets():
+        evaluation = list(load_target(protocol, target.name, progress=False).evaluation)
+        perfect = {
+            f.frame_id: detections_json(Detections(f.boxes, f.names, [0.9] * len(f.names)))
+            for f in evaluation
+        }
+        parts.append((evaluation, {"detections": perfect}))
+    summary = pooled_score(parts, ("Car",), fov_only=True)
+    assert summary["kitti_3d_mod/Car"] == pytest.approx(summary["ceiling_3d_mod/Car"])
+    assert summary["kitti_3d_mod/Car"] > 0
+    empty = [(frames, {"detections": {}}) for frames, _ in parts]
+    with pytest.raises(KeyError, match="no stored detections"):
+        pooled_score(empty, ("Car",), fov_only=True)
+
+
 def test_second_run_trains_nothing(quick_run, monkeypatch):
     from dadt_ros.dadt import tuner
 
@@ -187,6 +246,7 @@ def test_report_has_the_tables_and_links_existing_pngs(quick_run):
     assert set(results["experiments"]) == {
         "table1",
         "real",
+        "real_folds",
         "ablation",
         "lambdas",
         "height",
@@ -211,6 +271,29 @@ def test_spec_id_follows_what_decides_a_cell(quick_run):
     # options added later change the id only away from their defaults (old cells stay valid)
     assert runner.spec_id(replace(spec, teacher_height="off", lambda_o=1.0)) == runner.spec_id(spec)
     assert runner.spec_id(replace(spec, teacher_height="align")) != runner.spec_id(spec)
+    assert runner.spec_id(replace(spec, rules="paper")) == runner.spec_id(spec)
+    assert runner.spec_id(replace(spec, rules="user")) != runner.spec_id(spec)
+
+
+def test_cells_made_before_the_folds_keep_their_ids():
+    """The fold fields of a target enter a cell's id only on fold targets: table1's and real's
+    stored full-run cells still match their spec ids."""
+    from dadt_ros.dadt.experiments.cells import target_identity
+    from dadt_ros.models.pretrained import SHIPPED_CHECKPOINT
+
+    full = protocols.full_protocol()
+    assert "folds" not in target_identity(full.target("real_kitti"))
+    assert target_identity(full.target("real_kitti_f1"))["fold"] == 1
+    stored = Path(__file__).parents[2] / "docs" / "results" / "full" / "cells"
+    source = Path(__file__).parents[2] / "dadt_ros" / "models" / "pretrained" / SHIPPED_CHECKPOINT
+    if not stored.is_dir() or not source.is_file():
+        pytest.skip("docs/results/full or the shipped model is not in this checkout")
+    runner = CellRunner(stored.parent, full, source, progress=False)
+    from dadt_ros.dadt.experiments.studies import real as real_study
+
+    for spec in real_study.plan(full):
+        cell = runner.store.load(spec.key)
+        assert cell is not None and cell["spec_id"] == runner.spec_id(spec), spec.key
 
 
 # ---------------------------------------------------------------------------------------------
@@ -364,6 +447,36 @@ def test_real_kitti_split_has_cars_on_both_sides(kitti_0005):
     # Cars enter at frame 109: block 9 (evaluate) and blocks 10 (finetune) and 11 (evaluate)
     car_frames = [i for i in range(len(dataset)) if "Car" in label_counts(dataset, [i])]
     assert car_frames[0] == 109 and set(car_frames) & set(finetune) == set(range(110, 121))
+
+
+def test_fold_split_puts_the_class_in_every_fold_and_guards_the_edges():
+    has_car = [i >= 100 for i in range(132)]  # like KITTI 0005: Cars only at the end
+    evaluated = []
+    for fold in range(4):
+        finetune, evaluate = fold_split(has_car, folds=4, fold=fold, guard=2)
+        assert any(has_car[i] for i in evaluate) and any(has_car[i] for i in finetune)
+        for i in evaluate:  # no finetune frame within 2 frames of a scored one
+            assert not set(range(i - 2, i + 3)) & set(finetune)
+        evaluated += evaluate
+    assert sorted(evaluated) == list(range(132))  # the folds' scored parts tile the drive
+    finetune, evaluate = fold_split(has_car, folds=4, fold=0, guard=0)
+    assert sorted(finetune + evaluate) == list(range(132))
+    with pytest.raises(ProtocolError, match="too few"):
+        fold_split([True, True, False, False], folds=4, fold=0)
+    with pytest.raises(ProtocolError, match="a fold trains on its whole part"):
+        replace(protocols.real_fold_targets()[0], frame_counts=(32,))
+
+
+def test_real_kitti_folds_score_cars_in_every_fold(kitti_0005):
+    from dadt_ros.dadt.experiments.targets import label_counts, real_folds
+
+    cars = 0
+    for target in protocols.real_fold_targets():
+        dataset, finetune, evaluate = real_folds(kitti_0005, target)
+        assert label_counts(dataset, evaluate)["Car"] > 0
+        assert label_counts(dataset, finetune)["Car"] > 0
+        cars += label_counts(dataset, evaluate)["Car"]
+    assert cars == 85  # every labelled Car of the drive is scored once
 
 
 def test_a_split_without_cars_on_one_side_is_refused(tmp_path):

@@ -99,7 +99,8 @@ class CellSpec:
 
     @property
     def key(self) -> str:
-        frames = "all" if self.frames == WHOLE_PART else self.frames
+        # a finetune on every frame of its part; a cell that does not finetune names 0 frames
+        frames = "all" if self.frames == WHOLE_PART and self.method else self.frames
         return f"{self.experiment}__{self.target}__{self.variant}__n{frames}__s{self.seed}"
 
 

@@ -82,27 +82,36 @@ def detections_json(detections: Detections) -> dict[str, list]:
     }
 
 
-def pooled_score(
-    parts: Sequence[tuple[TargetData, dict[str, Any]]], fov_only: bool
-) -> dict[str, float | None]:
-    """Cross-validation's pooled score: every part's evaluation frames scored at once, each
-    with the detections its own fold's model made (``(target data, stored eval)`` pairs), so
-    the AP has every fold's objects behind it rather than one fold's few."""
-    from dadt_ros.eval.runner import score_predictions
-
+def pooled_predictions(
+    parts: Sequence[tuple[Sequence[LabelledFrame], dict[str, Any]]],
+) -> tuple[list[LabelledFrame], list[Detections]]:
+    """Every part's evaluation frames with the detections its own fold's model made
+    (``(evaluation frames, stored eval)`` pairs)."""
     frames: list[LabelledFrame] = []
     detections: list[Detections] = []
-    for data, stored in parts:
+    for evaluation, stored in parts:
         by_id = stored["detections"]
-        for frame in data.evaluation:
+        for frame in evaluation:
             if frame.frame_id not in by_id:
-                raise KeyError(f"{data.target.name}: no stored detections of {frame.frame_id}")
+                raise KeyError(f"no stored detections of frame {frame.frame_id}")
             frames.append(labels_only(frame))
             d = by_id[frame.frame_id]
-            detections.append(
-                Detections(np.asarray(d["boxes"]).reshape(-1, 7), d["names"], d["scores"])
-            )
-    classes = parts[0][0].target.classes
+            boxes = np.asarray(d["boxes"], dtype=float).reshape(-1, 7)
+            detections.append(Detections(boxes, d["names"], d["scores"]))
+    return frames, detections
+
+
+def pooled_score(
+    parts: Sequence[tuple[Sequence[LabelledFrame], dict[str, Any]]],
+    classes: Sequence[str],
+    fov_only: bool,
+) -> dict[str, float | None]:
+    """Cross-validation's pooled score: every part's evaluation frames scored at once, each
+    with the detections its own fold's model made, so the AP has every fold's objects behind
+    it rather than one fold's few."""
+    from dadt_ros.eval.runner import score_predictions
+
+    frames, detections = pooled_predictions(parts)
     results = {"kitti": score_predictions(frames, detections, "kitti", classes, fov_only=fov_only)}
     return summarise(results, classes)
 

@@ -138,8 +138,9 @@ def report_section(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) 
         ],
         summary,
     )
-    pooled = pooled_rows(protocol, specs, cells, folds)
-    if pooled is not None:
+    pooled_result = pooled_rows(protocol, specs, cells, folds)
+    if pooled_result is not None:
+        pooled, errors = pooled_result
         rows = []
         for variant, label in ROWS.items():
             cells_text = [
@@ -170,6 +171,9 @@ def report_section(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) 
             ["row", *METRICS],
             rows,
         )
+        if errors:
+            error_table(section, errors)
+            data["box_errors"] = errors
     section.add(verdict(data))
     section.data["real_folds"] = data
     return section
@@ -177,19 +181,28 @@ def report_section(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) 
 
 def pooled_rows(
     protocol: Protocol, specs: list[CellSpec], cells: Cells, folds: list[str]
-) -> dict[str, dict[str, dict[int, float | None]]] | None:
+) -> tuple[dict[str, dict[str, dict[int, float | None]]], dict[str, dict]] | None:
     """``row -> metric -> seed -> pooled value`` for every seed whose cells of that row cover
-    every fold; None where the frames are not on this machine (the report is rebuilt anyway)."""
-    from dadt_ros.dadt.experiments.scoring import pooled_score
+    every fold, and per row the box error breakdown of Car over every such seed's pooled
+    detections; None where the frames are not on this machine (the report is rebuilt anyway)."""
+    from dadt_ros.dadt.experiments.scoring import pooled_predictions, pooled_score
     from dadt_ros.dadt.experiments.targets import load_target
+    from dadt_ros.data.loading import labels_only
+    from dadt_ros.eval.box_errors import box_error_breakdown
 
     try:
-        data = {name: load_target(protocol, name, progress=False) for name in folds}
+        labels = {
+            name: [labels_only(f) for f in load_target(protocol, name, progress=False).evaluation]
+            for name in folds
+        }
     except FileNotFoundError:
         return None
-    out: dict[str, dict[str, dict[int, float | None]]] = {v: {} for v in ROWS}
+    fov = protocol.eval_in_camera_view
+    scores: dict[str, dict[str, dict[int, float | None]]] = {v: {} for v in ROWS}
+    errors: dict[str, dict] = {}
     for variant in ROWS:
         wanted = "direct_source" if variant == "direct" else variant
+        every_seed: list = []
         for seed in protocol.seeds:
             members = [s for s in specs if s.variant == wanted and s.seed == seed]
             stored = [cells.get(s.key) for s in members]
@@ -198,11 +211,49 @@ def pooled_rows(
             evals = [c["eval"][s.target] for s, c in zip(members, stored, strict=True) if c]
             if any("detections" not in e for e in evals):
                 continue
-            parts = [(data[s.target], e) for s, e in zip(members, evals, strict=True)]
-            summary = pooled_score(parts, protocol.eval_in_camera_view)
+            parts = [(labels[s.target], e) for s, e in zip(members, evals, strict=True)]
+            summary = pooled_score(parts, ("Car",), fov)
             for metric in METRICS.values():
-                out[variant].setdefault(metric, {})[seed] = summary.get(metric)
-    return out
+                scores[variant].setdefault(metric, {})[seed] = summary.get(metric)
+            every_seed += parts
+        if every_seed:
+            frames, detections = pooled_predictions(every_seed)
+            errors[variant] = box_error_breakdown(frames, detections, "Car", fov_only=fov)
+    return scores, errors
+
+
+def error_table(section: Section, errors: dict[str, dict]) -> None:
+    """Where the Car AP goes, per row (:mod:`dadt_ros.eval.box_errors`)."""
+    keys = ("longitudinal_m", "lateral_m", "z_m", "length_m", "width_m", "yaw_deg")
+    rows = []
+    for variant, result in errors.items():
+        e, un = result["errors"], result["unmatched"]
+        medians = [f"{e[k]['median_abs']:.2f}" if e["pairs"] else "n/a" for k in keys]
+        oracle = result["oracle_ap_moderate"]
+        rows.append(
+            [
+                ROWS[variant],
+                f"{e['pairs']} / {result['ground_truth']}",
+                *medians,
+                f"{un['count']} ({un['above_median_found_score']})",
+                *(f"{oracle[k]['3d']:.1f}" for k in oracle),
+            ]
+        )
+    first = next(iter(errors.values()))["oracle_ap_moderate"]
+    section.table(
+        "Where the Car AP goes (pooled detections, every seed): boxes found within 2 m, median "
+        "absolute errors of those (m, deg; longitudinal/lateral in the true box's frame), "
+        "detections that matched no Car (outranking the median found box), and the 3D AP "
+        "moderate with each component of the found boxes taken from the ground truth",
+        [
+            "row",
+            "found / Cars",
+            *(k.removesuffix("_m").removesuffix("_deg") for k in keys),
+            "unmatched",
+            *(k if k == "as detected" else f"{k} fixed" for k in first),
+        ],
+        rows,
+    )
 
 
 def verdict(data: dict[str, Any]) -> str:
