@@ -20,7 +20,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Run one experiment of the DADT paper (table1: AP vs frames on simulated KITTI/Waymo "
             "targets; real: real KITTI 0005; ablation; lambdas: smaller regulariser weights; "
-            "height: the teacher moved to the source sensor's mounting height; continual; semi; figures; or all) as cells (target, method, frames, seed): each "
+            "height: the teacher moved to the source sensor's mounting height; continual; semi; figures; "
+            "table1_keep and real_folds: the defaults (head kept) on the simulated targets and "
+            "on real KITTI cross-validated; or all) as cells (target, method, frames, seed): each "
             "finetunes the source model and scores it on held-out frames, written to OUT/cells/ as it finishes. A second run skips "
             "finished cells. OUT/report.md, OUT/results.json and PNGs are rewritten after every "
             "experiment; 'report' only rebuilds them. See docs/results/README.md."
@@ -39,6 +41,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", help="seeds (default 0 1 2; quick: 0)")
     parser.add_argument("--steps", type=int, help="optimiser steps per run (default 200; quick 3)")
     parser.add_argument("--batch-size", type=int, help="batch size (default 4; quick 2)")
+    parser.add_argument(
+        "--frame-counts",
+        type=int,
+        nargs="+",
+        metavar="N",
+        help="run only the finetunes on these frame counts (the report shows the rest pending; "
+        "a later run without it computes just them)",
+    )
     parser.add_argument("--force", action="store_true", help="recompute finished cells")
     parser.add_argument(
         "--keep-checkpoints",
@@ -98,6 +108,7 @@ def handler(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         command=_rebuild_command(args),
         worker=args.worker,
+        frame_counts=args.frame_counts,
     )
     print(report)
     return 0
@@ -112,6 +123,8 @@ def _rebuild_command(args: argparse.Namespace) -> str:
             words += [f"--{flag.replace('_', '-')}", str(value)]
     if args.seeds:
         words += ["--seeds", *map(str, args.seeds)]
+    if args.frame_counts:
+        words += ["--frame-counts", *map(str, args.frame_counts)]
     for flag in ("quick", "force", "keep_checkpoints", "no_progress"):
         if getattr(args, flag):
             words.append(f"--{flag.replace('_', '-')}")

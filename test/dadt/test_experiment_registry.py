@@ -12,13 +12,25 @@ from dadt_ros.dadt.experiments.runner import NAMES, ORDER, run_experiments
 
 def test_order_comes_from_the_registered_positions():
     # The order every earlier report used; the registry now decides it.
-    expected = ("table1", "real", "ablation", "lambdas", "height", "continual", "semi", "figures")
+    expected = (
+        "table1",
+        "table1_keep",
+        "real",
+        "real_folds",
+        "ablation",
+        "lambdas",
+        "height",
+        "continual",
+        "semi",
+        "figures",
+    )
     assert ORDER == tuple(experiments()) == expected
     assert NAMES == (*expected, "all")
     assert experiments()["real"].skip_without_data
     assert experiments()["figures"].after_cells is not None
     assert [n for n, e in experiments().items() if e.after_cells or e.skip_without_data] == [
         "real",
+        "real_folds",
         "figures",
     ]
     with pytest.raises(ValueError, match="unknown experiment 'table9'.*'table1'"):
@@ -58,14 +70,14 @@ def test_a_new_experiment_is_one_registration_with_its_hooks(scratch_registry, t
     register(
         Experiment(
             "extra",
-            15,
+            11,
             lambda protocol: [],
             _section("extra"),
             after_cells=lambda runner, protocol, out, force: drawn.append((out, force)),
         )
     )
-    register(Experiment("needs_data", 16, missing, _section("needs_data"), skip_without_data=True))
-    assert list(experiments())[:4] == ["table1", "extra", "needs_data", "real"]
+    register(Experiment("needs_data", 12, missing, _section("needs_data"), skip_without_data=True))
+    assert list(experiments())[:4] == ["table1", "extra", "needs_data", "table1_keep"]
     protocol = quick_protocol()
     report, _ = run_experiments(
         ["needs_data", "extra"], tmp_path, protocol, progress=False, log=lambda _: None

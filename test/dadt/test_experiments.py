@@ -101,6 +101,7 @@ def test_quick_run_writes_every_experiments_cells(quick_run):
     experiments = {c["experiment"] for c in cells.values()}
     assert experiments == {
         "table1",
+        "table1_keep",
         "real",
         "real_folds",
         "ablation",
@@ -233,7 +234,14 @@ def test_second_run_trains_nothing(quick_run, monkeypatch):
 def test_report_has_the_tables_and_links_existing_pngs(quick_run):
     out = quick_run["out"]
     report = (out / "report.md").read_text()
-    titles = ("Table I/II", "Real KITTI 0005", "Table III", "Regulariser weight", "Teacher height")
+    titles = (
+        "Table I/II",
+        "Table I/II with the pre-trained head kept",
+        "Real KITTI 0005",
+        "Table III",
+        "Regulariser weight",
+        "Teacher height",
+    )
     for title in (*titles, "Table IV", "Table V", "Figures"):
         assert f"## {title}" in report
     assert "gap (DADT - vanilla)" in report and "Teacher's added cost" in report
@@ -245,6 +253,7 @@ def test_report_has_the_tables_and_links_existing_pngs(quick_run):
     results = json.loads((out / "results.json").read_text())
     assert set(results["experiments"]) == {
         "table1",
+        "table1_keep",
         "real",
         "real_folds",
         "ablation",
@@ -603,3 +612,37 @@ def test_worker_argument_is_checked():
     for bad in ("3/3", "a/2", "1", "-1/2"):
         with pytest.raises(argparse.ArgumentTypeError):
             worker_arg(bad)
+
+
+def test_frame_counts_run_a_subset_and_leave_the_rest_pending():
+    from dadt_ros.dadt.experiments.runner import only_frames
+    from dadt_ros.dadt.experiments.studies import real_folds, table1_keep
+
+    full = protocols.full_protocol()
+    plan = table1_keep.plan(full)
+    kept = only_frames(plan, [32])
+    assert {s.frames for s in kept} == {0, 32}
+    assert sum(s.method is None for s in kept) == 2  # the direct rows of both targets
+    assert {s.variant for s in kept if s.method} == {"vanilla_keep", "dadt_keep"}
+    assert only_frames(plan, None) == plan
+    folds = real_folds.plan(full)
+    assert only_frames(folds, [32]) == folds  # whole-part cells are always run
+    report = table1_keep.report_section(full, {}, Path("/nonexistent"), {})
+    assert "sim_kitti, head kept" in "\n".join(report.blocks)
+    args = argparse.Namespace(
+        name="table1_keep",
+        out=Path("out"),
+        init=None,
+        steps=48,
+        batch_size=None,
+        threads=None,
+        seeds=[0],
+        frame_counts=[32],
+        quick=False,
+        force=False,
+        keep_checkpoints=False,
+        no_progress=False,
+    )
+    from dadt_ros.commands.experiment import _rebuild_command
+
+    assert _rebuild_command(args).endswith("--steps 48 --seeds 0 --frame-counts 32")

@@ -17,9 +17,15 @@ from pathlib import Path
 from typing import Any
 
 from dadt_ros.dadt.experiments import studies as _studies  # noqa: F401  (registers them all)
-from dadt_ros.dadt.experiments.cells import CellRunner, CellStore, atomic_write_json
+from dadt_ros.dadt.experiments.cells import CellRunner, CellSpec, CellStore, atomic_write_json
 from dadt_ros.dadt.experiments.claims import Claims
-from dadt_ros.dadt.experiments.protocol import REAL_BLOCK, SOURCE_BEAMS, VAL_FRACTION, Protocol
+from dadt_ros.dadt.experiments.protocol import (
+    REAL_BLOCK,
+    SOURCE_BEAMS,
+    VAL_FRACTION,
+    WHOLE_PART,
+    Protocol,
+)
 from dadt_ros.dadt.experiments.registry import experiments
 from dadt_ros.dadt.experiments.report import render
 
@@ -76,11 +82,15 @@ def run_experiments(
     command: str = "",
     log: Callable[[str], None] | None = None,
     worker: tuple[int, int] | None = None,
+    frame_counts: Sequence[int] | None = None,
 ) -> tuple[Path, CellRunner]:
     """Run ``names`` (``all`` = every registered experiment, in order); returns the report path and
     the runner (its ``finetunes`` counts the finetunes this call ran). ``worker=(i, n)``: this is
     worker ``i`` of ``n`` sharing ``out_dir``; it skips cells another live worker holds, an
-    experiment is "done" once all ``n`` have passed it, and only worker 0 draws figures."""
+    experiment is "done" once all ``n`` have passed it, and only worker 0 draws figures.
+    ``frame_counts``: run only the finetuning cells of these frame counts (and those training on
+    a whole part, and the direct-transfer rows); the others stay pending in the report, and a
+    later run without the filter computes just them."""
     registered = experiments()
     known = (*registered, "all")
     unknown = [n for n in names if n not in known]
@@ -108,7 +118,7 @@ def run_experiments(
         experiment = registered[name]
         _mark(out_dir, name, protocol, index, count, finished=False)
         try:
-            runner.run(experiment.plan(protocol))
+            runner.run(only_frames(experiment.plan(protocol), frame_counts))
             if experiment.after_cells is not None and index == 0:
                 experiment.after_cells(runner, protocol, out_dir, force)
             _mark(out_dir, name, protocol, index, count, finished=True)
@@ -125,6 +135,13 @@ def run_experiments(
         with contextlib.suppress(OSError):  # another worker may have just started a cell
             work.rmdir()
     return out_dir / "report.md", runner
+
+
+def only_frames(plan: Sequence[CellSpec], counts: Sequence[int] | None) -> list[CellSpec]:
+    """The cells of ``plan`` that :func:`run_experiments`' ``frame_counts`` keeps."""
+    if counts is None:
+        return list(plan)
+    return [s for s in plan if s.method is None or s.frames == WHOLE_PART or s.frames in counts]
 
 
 @contextlib.contextmanager

@@ -115,8 +115,12 @@ def sweep(
     specs: list[CellSpec],
     out_dir: Path,
     counts: Sequence[int],
+    variants: tuple[str, str] = ("vanilla", "dadt"),
+    tag: str = "",
 ) -> None:
-    """Frames-sweep tables (primary, secondary, per class) and the AP-vs-frames plot."""
+    """Frames-sweep tables (primary, secondary, per class) and the AP-vs-frames plot of the
+    ``variants`` pair (baseline, DADT); ``tag`` tells a second pair's tables, plot and JSON
+    apart from the first's."""
     from dadt_ros.dadt.figures import FigureError, plot_ap_vs_frames
 
     target = protocol.target(name)
@@ -129,7 +133,7 @@ def sweep(
 
     rows, second, per_class, gaps, data = [], [], [], {}, {}
     for frames in counts:
-        base, dadt = group(frames, "vanilla"), group(frames, "dadt")
+        base, dadt = group(frames, variants[0]), group(frames, variants[1])
         gap = gap_cells(base, dadt, cells, name, metrics.primary)
         gaps[f"{frames} frames"] = gap
         row = [
@@ -182,18 +186,20 @@ def sweep(
     header += [
         f"oracle ceiling ({c.split('/')[0].removeprefix('ceiling_')})" for c in metrics.ceilings
     ]
-    section.table(f"{name}: {METRIC_NAMES[metrics.primary]}, mean ± std over seeds", header, rows)
+    title = f"{name}, {tag}" if tag else name
+    slug = f"{name}_{tag.replace(' ', '_')}" if tag else name
+    section.table(f"{title}: {METRIC_NAMES[metrics.primary]}, mean ± std over seeds", header, rows)
     if metrics.secondary:
         head2 = ["frames"]
         for metric in metrics.secondary:
             short = METRIC_NAMES[metric].split(" (")[0]
             head2 += [f"vanilla {short}", f"DADT {short}", "gap"]
-        section.table(f"{name}: other metrics", head2, second)
+        section.table(f"{title}: other metrics", head2, second)
     if metrics.per_class:
         head3 = ["frames", "method"] + [
             f"{prefix} {c}" for prefix in metrics.per_class for c in target.classes
         ]
-        section.table(f"{name}: per class", head3, per_class)
+        section.table(f"{title}: per class", head3, per_class)
     section.add(honesty("DADT", gaps))
     direct = [s for s in specs if s.target == name and s.variant == "direct_source"]
     if direct:
@@ -215,20 +221,20 @@ def sweep(
             ]
             for f in counts
         }
-        for label, variant in (("vanilla", "vanilla"), ("DADT", "dadt"))
+        for label, variant in (("vanilla", variants[0]), ("DADT", variants[1]))
     }
     series = {k: {f: v for f, v in s.items() if v} for k, s in series.items()}
     series = {k: s for k, s in series.items() if s}
     if series:
-        path = out_dir / f"ap_vs_frames_{name}.png"
+        path = out_dir / f"ap_vs_frames_{slug}.png"
         try:
             plot_ap_vs_frames(
-                series, path, f"{name}: {METRIC_NAMES[metrics.primary]}", ylabel=metrics.primary
+                series, path, f"{title}: {METRIC_NAMES[metrics.primary]}", ylabel=metrics.primary
             )
             section.add(f"![AP vs frames on {name}]({path.name})")
         except FigureError as error:
             section.add(f"(no AP-vs-frames plot: {error})")
-    section.data[name] = {**data, "direct": data_direct}
+    section.data[slug] = {**data, "direct": data_direct}
 
 
 def per_class_texts(members: list[CellSpec], cells: Cells, name: str, target: Target) -> list[str]:

@@ -12,6 +12,7 @@ from dadt_ros.dadt.experiments.studies import (
     real_folds,
     semi,
     table1,
+    table1_keep,
 )
 
 __all__ = [
@@ -24,4 +25,5 @@ __all__ = [
     "real_folds",
     "semi",
     "table1",
+    "table1_keep",
 ]
