@@ -5,11 +5,15 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dadt_ros.commands._argtypes import positive_int
 from dadt_ros.commands.detect import add_model_data_arguments
+
+if TYPE_CHECKING:
+    from dadt_ros.data.frame import LabelledFrame
 
 _CEILING_NOTE = (
     "(in brackets: the ceiling, the AP of the ground truth itself; below 100 where a level has "
@@ -65,6 +69,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "selected frame needs a file (empty: no detections)",
     )
     parser.add_argument(
+        "--intensity",
+        type=float,
+        metavar="V",
+        help="replace every point's intensity by V before the model: how much the model's "
+        "score rests on intensity (a cause of a domain gap when two sensors' reflectances "
+        "differ)",
+    )
+    parser.add_argument(
         "--errors",
         action="store_true",
         help="also break each class's boxes down: centre, z, size and yaw errors of the boxes "
@@ -81,6 +93,7 @@ _MODEL_ONLY = (
     ("plbg_match", "--plbg-match"),
     ("plbg_beams", "--plbg-beams"),
     ("z_shift", "--z-shift"),
+    ("intensity", "--intensity"),
 )
 
 
@@ -175,6 +188,17 @@ def score_result_files(args: argparse.Namespace) -> dict:
     return result
 
 
+def with_intensity(frames: Iterable[LabelledFrame], value: float) -> Iterator[LabelledFrame]:
+    """``frames`` with every point's intensity set to ``value`` (``--intensity``)."""
+    import dataclasses
+
+    for frame in frames:
+        points = frame.points.copy()
+        if points.shape[1] > 3:
+            points[:, 3] = value
+        yield dataclasses.replace(frame, points=points)
+
+
 def breakdowns(
     frames: list, detections: list, classes: Sequence[str], fov_only: bool
 ) -> dict[str, dict]:
@@ -220,6 +244,8 @@ def _run_model(args: argparse.Namespace) -> int:
     from dadt_ros.sim.profiles import PROFILES
 
     frames = load_frames(args.data, split=args.split, frame_range=args.frames)
+    if args.intensity is not None:
+        frames = with_intensity(frames, args.intensity)
     low_beam = args.plbg_match is not None or args.plbg_beams is not None
     if low_beam:
         elevations = PROFILES[args.plbg_match].elevations_deg if args.plbg_match else None
@@ -266,5 +292,7 @@ def _run_model(args: argparse.Namespace) -> int:
         result["height"] = shift
     if low_beam:
         result["plbg"] = {"match": args.plbg_match, "beams": args.plbg_beams}
+    if args.intensity is not None:
+        result["intensity"] = args.intensity
     print(show(result, args.json))
     return 0

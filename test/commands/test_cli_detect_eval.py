@@ -141,6 +141,42 @@ def test_eval_json_and_table_with_a_real_checkpoint(sim_root, tiny_checkpoint, c
     assert all(any(line.startswith(cls) for line in table.splitlines()) for cls in CLASS_NAMES)
 
 
+def test_eval_intensity_replaces_every_points_intensity_before_the_model(
+    sim_root, tiny_checkpoint, capsys, monkeypatch
+):
+    from dadt_ros.models.detector import Detector
+
+    seen = []
+    predict = Detector.predict
+
+    def spy(self, points_list, score_threshold=None):
+        seen.extend(np.asarray(p)[:, 3].copy() for p in points_list)
+        return predict(self, points_list, score_threshold)
+
+    monkeypatch.setattr(Detector, "predict", spy)
+    args = ["eval", "--ckpt", str(tiny_checkpoint), "--data", str(sim_root), "--frames", "0:2"]
+    assert main([*args, "--intensity", "0.25", "--errors", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["intensity"] == 0.25 and len(seen) == 2
+    assert all(np.all(values == np.float32(0.25)) for values in seen)
+    assert set(result["box_errors"]) <= set(CLASS_NAMES) and result["box_errors"]
+    assert main([*args, "--pred", str(sim_root), "--intensity", "0"]) == 1
+    assert "drop --ckpt, --intensity" in capsys.readouterr().err
+
+
+def test_stats_measure_points_sizes_and_clutter(sim_root, capsys):
+    assert main(["stats", "--data", str(sim_root), "--mount-height", "1.73", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    car = result["classes"]["Car"]
+    assert result["frames"] == N_FRAMES and car["objects"] == 4 * N_FRAMES
+    assert car["length_m"]["median"] > 2 and car["upper_share_of_points"] is not None
+    assert sum(s["n"] for s in car["points_by_range"].values() if s) == car["objects"]
+    assert result["unlabelled_points_above_road_per_frame"]["median"] >= 0
+    assert main(["stats", "--data", str(sim_root), "--classes", "Car"]) == 0
+    assert f"Car: {4 * N_FRAMES} boxes" in capsys.readouterr().out
+    assert main(["stats", "--data", str(sim_root), "--classes", ","]) == 1
+
+
 def test_format_table_kitti_rows():
     levels = {"easy": 50.0, "moderate": None, "hard": 12.345}
     result = {
