@@ -2,7 +2,9 @@
 
 Scores the checkpoint on held-out source frames and, by direct transfer (no finetuning), on the
 target domains of the experiments: simulated HDL-64E (KITTI-like), simulated Waymo-64 and the
-real KITTI 0005 frames (camera field of view, Car).
+real KITTI 0005 frames. Every domain is scored inside camera 2's view, as the experiments
+score: the model crops the front (x >= 0), and the simulator labels objects all around the
+sensor, so an all-around score counts every object behind the car as a miss.
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ def evaluate_domains(checkpoint: str | Path, progress: bool = True) -> dict[str,
                 results[domain.name] = {"skipped": str(exc)}
                 continue
         else:
-            root, fov = ensure_simulated(domain.recipe, progress=progress), False
+            root, fov = ensure_simulated(domain.recipe, progress=progress), True
         frames = list(KittiDataset(root, fov_only=fov))
         metrics = ["kitti"] + (["waymo"] if domain.metric == "waymo" else [])
         results[domain.name] = {
@@ -93,6 +95,9 @@ def card_markdown(summary: dict[str, Any], domains: dict[str, Any]) -> str:
         f"--epochs {summary['epochs']} --threads 1`",
         "",
         "## Direct transfer (no finetuning): 3D AP R40 moderate (BEV in brackets)",
+        "",
+        "Scored inside camera 2's view in every domain (the model sees only the front; the "
+        "simulator labels objects all around the sensor).",
         "",
         "| domain | frames | Car | Pedestrian | Cyclist |",
         "| --- | --- | --- | --- | --- |",
