@@ -22,7 +22,7 @@ from dadt_ros.dadt.experiments.protocol import (
     sample_positions,
 )
 from dadt_ros.dadt.experiments.report import aggregate, compare
-from dadt_ros.dadt.experiments.runner import run_experiments, write_report
+from dadt_ros.dadt.experiments.runner import ORDER, run_experiments, write_report
 from dadt_ros.dadt.experiments.studies.lambdas import plan as plan_lambdas
 from dadt_ros.dadt.experiments.studies.table1 import plan as plan_table1
 from dadt_ros.dadt.experiments.targets import real_split
@@ -99,17 +99,9 @@ def quick_run(tmp_path_factory):
 def test_quick_run_writes_every_experiments_cells(quick_run):
     cells = CellStore(quick_run["out"]).all()
     experiments = {c["experiment"] for c in cells.values()}
-    assert experiments == {
-        "table1",
-        "table1_keep",
-        "real",
-        "real_folds",
-        "ablation",
-        "lambdas",
-        "height",
-        "continual",
-        "semi",
-    }
+    # every registered experiment (test_experiment_registry pins the list) wrote cells, except
+    # the figures, which draw from the others' models
+    assert experiments == set(ORDER) - {"figures"}
     # the teacher-height row moves the teacher to the Pandar40's 1.6 m above the VLP-16's road
     height = cells["height__sim_waymo__dadt_height__n2__s0"]
     assert height["spec"]["teacher_height"] == "align" and height["reused_from"] is None
@@ -251,18 +243,7 @@ def test_report_has_the_tables_and_links_existing_pngs(quick_run):
     for link in links:
         assert (out / link).is_file() and (out / link).read_bytes()[:4] == b"\x89PNG"
     results = json.loads((out / "results.json").read_text())
-    assert set(results["experiments"]) == {
-        "table1",
-        "table1_keep",
-        "real",
-        "real_folds",
-        "ablation",
-        "lambdas",
-        "height",
-        "continual",
-        "semi",
-        "figures",
-    }
+    assert set(results["experiments"]) == set(ORDER)
     assert results["targets"]["real_kitti"]["class_counts"]["evaluation"]
 
 
@@ -646,3 +627,15 @@ def test_frame_counts_run_a_subset_and_leave_the_rest_pending():
     from dadt_ros.commands.experiment import _rebuild_command
 
     assert _rebuild_command(args).endswith("--steps 48 --seeds 0 --frame-counts 32")
+
+
+def test_cell_files_keep_number_lists_on_one_line_and_round_trip(tmp_path):
+    from dadt_ros.dadt.experiments.cells import atomic_write_json
+
+    data = {"boxes": [[1.0, -2.5, 3e-05], [4, 5, 6]], "names": ["Car, big", "Van"], "none": []}
+    path = tmp_path / "cell.json"
+    atomic_write_json(path, data)
+    text = path.read_text()
+    assert json.loads(text) == data
+    assert "[1.0, -2.5, 3e-05]" in text and '"Car, big"' in text
+    assert not list(tmp_path.glob(".*.tmp"))

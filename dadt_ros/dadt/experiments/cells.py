@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import time
 from collections import Counter
@@ -136,11 +137,18 @@ def target_identity(target: Target) -> dict[str, Any]:
     return fields
 
 
+#: A list holding only numbers, as ``json.dumps(indent=...)`` spreads it over one line each.
+_NUMBER_LIST = re.compile(r"\[\s+([-+0-9.eE,\s]+?)\s+\]")
+
+
 def atomic_write_json(path: Path, data: Any) -> None:
+    """``data`` as indented JSON with every list of numbers on one line (a cell's stored boxes
+    stay a few lines each), written so that a reader (or a resumed run) never sees half of it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=1, default=_plain))
-    tmp.replace(path)  # a reader (or a resumed run) never sees half a cell
+    text = json.dumps(data, indent=1, default=_plain)
+    tmp.write_text(_NUMBER_LIST.sub(lambda m: "[" + " ".join(m.group(1).split()) + "]", text))
+    tmp.replace(path)
 
 
 def _plain(value: Any) -> Any:
