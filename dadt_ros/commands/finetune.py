@@ -10,8 +10,12 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dadt_ros.dadt.options import add_arguments, from_arguments
+
+if TYPE_CHECKING:
+    from dadt_ros.dadt.tuner import FinetuneConfig, FinetuneResult
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -42,6 +46,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the same as --camera-view on",
     )
     parser.add_argument("--out", type=Path, required=True, help="output checkpoint (.pt)")
+    parser.add_argument(
+        "--no-gate",
+        dest="gate",
+        action="store_false",
+        help="write the finetuned checkpoint even when the starting model scores higher on the "
+        "validation frames (by default --init is written then: a finetune never leaves you "
+        "worse off on the frames that validate it)",
+    )
     parser.add_argument("--no-progress", action="store_true")
     parser.set_defaults(func=handler)
 
@@ -78,7 +90,17 @@ def handler(args: argparse.Namespace) -> int:
         log=lambda message: print(f"dadt finetune: {message}", file=sys.stderr),
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(result.checkpoint, args.out)
+    written = result.checkpoint
+    if args.gate and start_wins(result, config):
+        written = Path(init)
+        result.kept = "start"
+        print(
+            f"dadt finetune: the starting model scores {result.start_val_score:.2f} on the "
+            f"validation frames, the best finetuned checkpoint {result.val_score:.2f}: writing "
+            "the starting model (--no-gate writes the finetuned one)",
+            file=sys.stderr,
+        )
+    shutil.copyfile(written, args.out)
     print(
         json.dumps(
             {
@@ -88,3 +110,14 @@ def handler(args: argparse.Namespace) -> int:
         )
     )
     return 0
+
+
+def start_wins(result: FinetuneResult, config: FinetuneConfig) -> bool:
+    """Whether the model the run started from is the better one to hand back: it scored
+    higher on the validation frames, and it is the same detector (its own head and
+    classes: a new head or other classes would not be what was asked for)."""
+    if result.start_val_score is None or config.head != "keep" or config.classes:
+        return False
+    if result.fresh_classes:
+        return False
+    return result.start_val_score > result.val_score  # a tie keeps the finetune, as the node does

@@ -81,10 +81,13 @@ class FinetuneResult:
     frames_per_s: float
     plbg_seconds: float
     teacher_z_shift: float = 0.0
-    kept: str = "best"  # which validated checkpoint was kept: best or last
+    kept: str = "best"  # which checkpoint was kept: best or last validated (dadt finetune: start)
     stopped: str = "steps"  # why training ended: steps, time_budget or patience
     camera_view: bool = False  # trained and validated inside camera 2's view only
     fresh_classes: list[str] = field(default_factory=list)  # classes whose head rows are new
+    #: The validation score of the model the run started from, on the same frames: what
+    #: ``dadt finetune``'s gate compares the kept checkpoint with (None: nothing validated).
+    start_val_score: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
@@ -420,6 +423,9 @@ def finetune(
         time_budget_s=config.time_budget_s,
     )
 
+    # The starting point, scored as the checkpoints will be: a finetune that never beats it
+    # leaves the user worse off than not finetuning (dadt finetune then keeps the start).
+    start_score = validation_score(model, val_frames, config.metric) if val_frames else None
     validate_every = max(1, epochs // max(config.validations, 1))
     history: list[dict[str, Any]] = []
     best = {"score": -math.inf, "step": 0, "at": 0}  # "at": its index in history
@@ -477,6 +483,7 @@ def finetune(
         stopped=stopped,
         camera_view=camera_view,
         fresh_classes=fresh_classes,
+        start_val_score=start_score,
     )
     (out_dir / "result.json").write_text(json.dumps(result.to_json(), indent=2))
     return result

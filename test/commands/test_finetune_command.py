@@ -87,3 +87,34 @@ def test_real_kitti_is_trained_inside_the_camera_view_unless_told_otherwise(
     assert _finetune(hdl32_root, tiny, tmp_path / "t.pt", "--method", "vanilla") == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["camera_view"] is False and result["fresh_classes"] == []
+
+
+def test_the_gate_writes_the_starting_model_when_no_checkpoint_beats_it(
+    hdl32_root, tiny, tmp_path, capsys, monkeypatch
+):
+    import hashlib
+
+    from dadt_ros.dadt import tuner
+
+    scores = iter([50.0, 10.0, 12.0, 11.0, 9.0, 8.0])  # the start first, then the checkpoints
+    monkeypatch.setattr(tuner, "validation_score", lambda *args: next(scores))
+    out = tmp_path / "tuned.pt"
+    assert _finetune(hdl32_root, tiny, out, "--method", "vanilla") == 0
+    captured = capsys.readouterr()
+    result = json.loads(captured.out.strip().splitlines()[-1])
+    assert result["kept"] == "start" and result["start_val_score"] == 50.0
+    assert "writing the starting model" in captured.err
+
+    def digest(path):
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+
+    assert digest(out) == digest(tiny)
+    scores = iter([50.0, 10.0, 12.0, 11.0, 9.0, 8.0])
+    assert _finetune(hdl32_root, tiny, out, "--method", "vanilla", "--no-gate") == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["kept"] in ("best", "last") and digest(out) != digest(tiny)
+    # a better finetune is written as usual
+    scores = iter([5.0, 10.0, 12.0, 11.0, 9.0, 8.0])
+    assert _finetune(hdl32_root, tiny, out, "--method", "vanilla") == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["kept"] != "start" and result["start_val_score"] == 5.0

@@ -20,6 +20,8 @@ ROWS = {"direct": "direct transfer", "vanilla_keep": "vanilla", "dadt_keep": "DA
 #: The paper's relative gain of DADT over vanilla on KITTI (SECOND, 38.91 -> 42.24 3D AP).
 PAPER_GAIN = 42.24 / 38.91 - 1
 CAR_TARGET = 70.0
+#: Seeds behind a gain before it counts (the paper's gains are means over runs).
+MIN_SEEDS = 3
 
 
 def plan(protocol: Protocol) -> list[CellSpec]:
@@ -266,9 +268,15 @@ def verdict(data: dict[str, Any]) -> str:
     direct = numbers["direct"]["mean"]
     if None in (dadt, vanilla, direct) or gap["relative"] is None:
         return "Targets: not all rows have results yet."
+    seeds = numbers["dadt_keep"].get("n", 0) if "pooled" in data["3D"] else None
+    met = gap["relative"] >= PAPER_GAIN
+    if met and seeds is not None and seeds < MIN_SEEDS:
+        met_text = f"ahead on {seeds} seed(s), **not established** (it needs >= {MIN_SEEDS})"
+    else:
+        met_text = "met" if met else "**missed**"
     parts = [
         f"DADT over vanilla: {gap['relative']:+.1%} of Car 3D AP (target: at least the paper's "
-        f"{PAPER_GAIN:+.1%}) — {'met' if gap['relative'] >= PAPER_GAIN else '**missed**'}",
+        f"{PAPER_GAIN:+.1%}) — {met_text}",
         f"both above direct transfer: {'yes' if min(dadt, vanilla) > direct else '**no**'}",
         f"Car 3D AP >= {CAR_TARGET:.0f}: "
         f"{'met' if max(dadt, vanilla) >= CAR_TARGET else '**missed**'} "
