@@ -216,7 +216,10 @@ def test_experiment_cells_name_their_options_as_the_schema_and_keep_the_papers_p
     assert spec.head == "new"  # the paper's fresh head
     assert options.problems(PAPER_RULES) == [] and set(PAPER_RULES) <= set(BY_NAME)
     for variant in VARIANTS.values():
-        assert set(variant) <= set(BY_NAME) and options.problems(variant) == []
+        # "rules" is the cell's, not an option: which training rules the cell follows
+        finetune = {k: v for k, v in variant.items() if k != "rules"}
+        assert set(finetune) <= set(BY_NAME) and options.problems(finetune) == []
+        assert variant.get("rules", "paper") in ("paper", "user")
 
     class Target:
         source_beams, metrics, fov_only = 32, ("waymo",), False
@@ -244,3 +247,6 @@ def test_experiment_cells_name_their_options_as_the_schema_and_keep_the_papers_p
         7,
     )
     assert config.metric == "waymo" and config.fov_deg == -1.0
+    # the user's rules: the tuner's own defaults, not the paper's
+    user = CellRunner.finetune_config(runner, dataclasses.replace(spec, rules="user", head="keep"))
+    assert (user.head, user.checkpoint_rule, user.camera_view) == ("keep", "auto", "auto")
