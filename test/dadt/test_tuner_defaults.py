@@ -75,7 +75,8 @@ def test_head_keep_carries_the_rows_of_known_classes_and_starts_new_ones_fresh(p
 
 
 def _scripted_scores(monkeypatch, scores):
-    left = iter(scores)
+    """``scores`` for the validations in order, after the starting model's (scored first, 0)."""
+    left = iter([0.0, *scores])
     monkeypatch.setattr(tuner, "validation_score", lambda model, frames, metric: next(left))
 
 
