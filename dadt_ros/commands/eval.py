@@ -238,7 +238,7 @@ def _run_model(args: argparse.Namespace) -> int:
     from dadt_ros.beams.low_beam import low_beam_frames
     from dadt_ros.beams.mounting import HeightShiftedModel, estimate_mount_height
     from dadt_ros.data.loading import load_frames
-    from dadt_ros.eval.runner import PointDetector, predict_labels_only, score_predictions
+    from dadt_ros.eval.runner import PointDetector, predict_and_score
     from dadt_ros.models.pretrained import default_checkpoint_path
     from dadt_ros.models.serving import load_for_serving
     from dadt_ros.sim.profiles import PROFILES
@@ -271,22 +271,19 @@ def _run_model(args: argparse.Namespace) -> int:
         else:
             shift = {"z_shift": args.z_shift}
         model = HeightShiftedModel(model, shift["z_shift"])
-    gt_frames, detections, seconds = predict_labels_only(
+    classes = tuple(getattr(detector, "class_names", ()))
+    result, gt_frames, detections = predict_and_score(
         model,
         frames,
-        fov_only=args.fov_only,
+        args.metric,
+        args.fov_only,
+        classes=classes,
         score_threshold=args.score_threshold,
         batch_size=args.batch_size,
         progress=not args.json,
     )
-    from dadt_ros.boxes import CLASS_NAMES
-
-    classes = tuple(getattr(detector, "class_names", ())) or CLASS_NAMES
-    result = score_predictions(gt_frames, detections, args.metric, classes, fov_only=args.fov_only)
-    result["seconds"] = seconds
-    result["frames_per_s"] = len(gt_frames) / max(seconds, 1e-9)
     if args.errors:
-        result["box_errors"] = breakdowns(gt_frames, detections, classes, args.fov_only)
+        result["box_errors"] = breakdowns(gt_frames, detections, result["classes"], args.fov_only)
     result["checkpoint"] = str(Path(checkpoint))
     if shift is not None:
         result["height"] = shift

@@ -144,6 +144,32 @@ def evaluate_model(
 ) -> dict[str, Any]:
     """Predict on ``frames`` and score: :func:`score_predictions`'s dict plus inference
     ``"seconds"`` and ``"frames_per_s"``. ``classes`` default to the model's ``class_names``."""
+    result, _, _ = predict_and_score(
+        model,
+        frames,
+        metric,
+        fov_only,
+        classes=classes,
+        score_threshold=score_threshold,
+        batch_size=batch_size,
+        progress=progress,
+    )
+    return result
+
+
+def predict_and_score(
+    model: PointDetector,
+    frames: Iterable[LabelledFrame],
+    metric: str = "kitti",
+    fov_only: bool = False,
+    *,
+    classes: Sequence[str] | None = None,
+    score_threshold: float | None = None,
+    batch_size: int = 1,
+    progress: bool = True,
+) -> tuple[dict[str, Any], list[LabelledFrame], list[Detections]]:
+    """:func:`evaluate_model`'s result, and the frames (labels only) and detections behind it,
+    for a caller that looks further into them (``dadt eval --errors``)."""
     check_metric(metric)
     if not classes:
         classes = tuple(getattr(model, "class_names", CLASS_NAMES))
@@ -158,4 +184,4 @@ def evaluate_model(
     result = score_predictions(gt_frames, detections, metric, classes, fov_only=fov_only)
     result["seconds"] = seconds
     result["frames_per_s"] = len(gt_frames) / max(seconds, 1e-9)
-    return result
+    return result, gt_frames, detections
