@@ -52,6 +52,7 @@ SENSOR = LATCHED._replace(
     depth=5, reliability=QosReliability.BEST_EFFORT, durability=QosDurability.VOLATILE
 )
 BEST_EFFORT = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATE_LATCHED = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
@@ -201,13 +202,19 @@ def test_a_volatile_replay_loses_the_latched_message(ros_domain, tmp_path):
 
 def test_remap_start_offset_and_topics(ros_domain, tmp_path):
     bag = rosbags_bag(tmp_path)
-    with collecting({"/robot1/points": PointCloud2}, qos=BEST_EFFORT) as collector:
+    # Reliable both ends: at --rate 0 a best-effort cloud may be dropped on a loaded machine,
+    # and this test is about which frames go out on which topic, not about delivery.
+    with collecting({"/robot1/points": PointCloud2}, qos=RELIABLE) as collector:
         with ros_process(
             tool_command(
                 "replay",
                 str(bag),
                 "--rate",
                 "0",
+                "--qos",
+                "reliable",
+                "--queue",
+                "100",
                 "--topics",
                 "/points",
                 "--remap",
