@@ -54,7 +54,8 @@
     time_budget_s: 0.0
     patience: 0
     batch_size: 4
-    lr: 0.002
+    # Peak learning rate; 0.0 = by head: 0.0002 keep (a kept head forgets less), 0.002 new.
+    lr: 0.0
     validations: 2
     # Checkpoint kept: best, last, or auto (last when fewer than 5 frames validate).
     checkpoint_rule: auto

@@ -22,7 +22,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "targets; real: real KITTI 0005; ablation; lambdas: smaller regulariser weights; "
             "height: the teacher moved to the source sensor's mounting height; continual; semi; figures; "
             "table1_keep and real_folds: the defaults (head kept) on the simulated targets and "
-            "on real KITTI cross-validated; or all) as cells (target, method, frames, seed): each "
+            "on real KITTI cross-validated; keep_lr: the learning rate of a kept-head finetune; or all) as cells (target, method, frames, seed): each "
             "finetunes the source model and scores it on held-out frames, written to OUT/cells/ as it finishes. A second run skips "
             "finished cells. OUT/report.md, OUT/results.json and PNGs are rewritten after every "
             "experiment; 'report' only rebuilds them. See docs/results/README.md."

@@ -51,6 +51,12 @@ TINY_VALIDATION_FRAMES = 5
 #: need KITTI calibration), ``off`` on the whole cloud, ``auto`` ``on`` for real KITTI frames
 #: (calibration, no simulator metadata: KITTI labels objects only inside that view).
 CAMERA_VIEWS: tuple[str, ...] = ("auto", "on", "off")
+#: The peak learning rate where none is given, by where the head starts. A fresh head trains at
+#: the paper protocol's rate; a kept one at a tenth of it. At 2e-3, near the pre-training peak,
+#: a kept head doubled sim_kitti's Car AP and lost two thirds of its Pedestrian AP; 2e-4 was the
+#: best of 2e-3, 5e-4 and 2e-4 for both methods (docs/results/keep/report.md, ``keep_lr``,
+#: measured on the simulated target only, never on the real frames).
+LR_BY_HEAD: dict[str, float] = {"keep": 2e-4, "new": 2e-3}
 
 
 _SAME: Any = object()  # Option.node_default when the node's default is the option's
@@ -298,7 +304,18 @@ OPTIONS: tuple[Option, ...] = (
         cli="--batch-size",
         node=True,
     ),
-    Option("lr", float, 2e-3, "peak learning rate", range=Range(1e-7, 1.0), cli="--lr", node=True),
+    Option(
+        "lr",
+        float,
+        None,
+        f"peak learning rate (default: {LR_BY_HEAD['keep']:g} with head keep, "
+        f"{LR_BY_HEAD['new']:g} with head new)",
+        range=Range(1e-7, 1.0),
+        optional=True,
+        cli="--lr",
+        node=True,
+        ros_unset=0.0,
+    ),
     Option(
         "weight_decay",
         float,
@@ -443,7 +460,7 @@ class FinetuneOptions:
     time_budget_s: float = _field("time_budget_s")
     patience: int = _field("patience")
     batch_size: int = _field("batch_size")
-    lr: float = _field("lr")
+    lr: float | None = _field("lr")
     weight_decay: float = _field("weight_decay")
     val_fraction: float = _field("val_fraction")
     validations: int = _field("validations")
@@ -473,6 +490,10 @@ class FinetuneOptions:
         if self.classes is None:
             return None
         return tuple(name.strip() for name in self.classes.split(","))
+
+    def peak_lr(self) -> float:
+        """:attr:`lr`, or where it is None the default for :attr:`head` (:data:`LR_BY_HEAD`)."""
+        return LR_BY_HEAD[self.head] if self.lr is None else self.lr
 
     def options(self) -> dict[str, Any]:
         """The finetuning options alone (a subclass's own fields left out)."""

@@ -397,7 +397,7 @@ def finetune(
     train_config = TrainConfig(
         epochs=epochs,
         batch_size=config.batch_size,
-        lr=config.lr,
+        lr=config.peak_lr(),
         weight_decay=config.weight_decay,
         seed=config.seed,
         fov_deg=fov,

@@ -265,6 +265,80 @@ def test_spec_id_follows_what_decides_a_cell(quick_run):
     assert runner.spec_id(replace(spec, rules="user")) != runner.spec_id(spec)
 
 
+def test_spec_id_follows_the_training_rules_a_cell_resolves(quick_run, monkeypatch):
+    from dadt_ros.dadt.experiments import cells as cells_module
+    from dadt_ros.dadt.tuner import FinetuneConfig
+
+    protocol = quick_run["protocol"]
+    runner = CellRunner(quick_run["out"], protocol, quick_run["source"], progress=False)
+    paper = plan_table1(protocol)[1]
+    assert paper.method is not None and paper.rules == "paper"
+    user = replace(paper, rules="user")
+    ids = {name: runner.spec_id(spec) for name, spec in (("paper", paper), ("user", user))}
+    # a rate given as the one in force hashes as if not given; another one is a new cell
+    in_force = FinetuneConfig(head=user.head).peak_lr()
+    assert runner.spec_id(replace(user, lr=in_force)) == ids["user"]
+    assert runner.spec_id(replace(paper, lr=cells_module.PAPER_RULES["lr"])) == ids["paper"]
+    assert runner.spec_id(replace(user, lr=1e-4)) != ids["user"]
+    # the paper's rows train at the paper's rate whatever the tuner's default; user rows take it
+    assert runner.finetune_config(paper).peak_lr() == cells_module.PAPER_RULES["lr"]
+    assert runner.finetune_config(user).peak_lr() == in_force
+    assert runner.finetune_config(replace(user, lr=1e-4)).lr == 1e-4
+    # a tuner default changed since the stored user-rule cells trained makes them stale
+    earlier = dict(cells_module.USER_DEFAULTS_HASHED_FROM, lr=in_force * 2)
+    monkeypatch.setattr(cells_module, "USER_DEFAULTS_HASHED_FROM", earlier)
+    assert runner.spec_id(user) != ids["user"]
+    assert runner.spec_id(paper) == ids["paper"]
+
+
+def test_stored_kept_head_cells_keep_their_ids(monkeypatch):
+    """The stored kept-head cells match their spec ids exactly when they trained under the
+    rules their specs resolve to; those stored before the rules were recorded trained at the
+    kept head's first default rate, and match under it."""
+    from dadt_ros.dadt import options
+    from dadt_ros.dadt.experiments.cells import USER_DEFAULTS_HASHED_FROM, rules_current
+    from dadt_ros.dadt.experiments.registry import get
+    from dadt_ros.models.pretrained import SHIPPED_CHECKPOINT
+
+    results = Path(__file__).parents[2] / "docs" / "results"
+    source = Path(__file__).parents[2] / "dadt_ros" / "models" / "pretrained" / SHIPPED_CHECKPOINT
+    if not (results / "keep" / "cells").is_dir() or not source.is_file():
+        pytest.skip("docs/results/keep or the shipped model is not in this checkout")
+
+    rules_recorded: dict[str, bool] = {}
+
+    def stored(then: bool) -> dict[str, bool]:
+        """Each stored finetune cell's key -> whether its id matches and it is current."""
+        if then:
+            first = {**options.LR_BY_HEAD, "keep": USER_DEFAULTS_HASHED_FROM["lr"]}
+            monkeypatch.setattr(options, "LR_BY_HEAD", first)
+        else:
+            monkeypatch.undo()
+        found = {}
+        for folder, name, steps in (
+            ("keep", "table1_keep", 100),
+            ("keep", "keep_lr", 100),
+            ("folds", "real_folds", 150),
+            ("folds_lr2e-3", "real_folds", 150),
+        ):
+            protocol = replace(protocols.full_protocol(), seeds=(0,), steps=steps)
+            runner = CellRunner(results / folder, protocol, source, progress=False)
+            for spec in get(name).plan(protocol):
+                cell = runner.store.load(spec.key)
+                if cell is not None and spec.method is not None:
+                    key = f"{folder}/{spec.key}"
+                    matches = cell["spec_id"] == runner.spec_id(spec)
+                    assert matches == rules_current(cell), key
+                    found[key] = matches
+                    rules_recorded[key] = "training_rules" in cell
+        return found
+
+    then, now = stored(True), stored(False)
+    assert set(then) == set(now) and len(now) >= 4 + 2 + 8
+    # cells stored before the rules were recorded all trained at the first rate
+    assert all(then[key] for key, recorded in rules_recorded.items() if not recorded)
+
+
 def test_cells_made_before_the_folds_keep_their_ids():
     """The fold fields of a target enter a cell's id only on fold targets: table1's and real's
     stored full-run cells still match their spec ids."""

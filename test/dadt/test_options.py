@@ -54,6 +54,18 @@ def test_values_outside_type_choices_or_range_are_one_clear_error():
     assert FinetuneOptions(lr=1).lr == 1  # an int where a float is asked is a number too
 
 
+def test_the_learning_rate_follows_the_head_unless_given():
+    from dadt_ros.dadt.options import LR_BY_HEAD, from_node_values
+
+    assert FinetuneOptions().lr is None and FinetuneOptions().head == "keep"
+    assert FinetuneOptions().peak_lr() == LR_BY_HEAD["keep"] < LR_BY_HEAD["new"]
+    assert FinetuneOptions(head="new").peak_lr() == LR_BY_HEAD["new"]
+    assert FinetuneOptions(head="new", lr=1e-4).peak_lr() == 1e-4
+    assert from_node_values({"lr": 0.0}) == {"lr": None}  # the node's 0.0 means "by head"
+    with pytest.raises(OptionError, match="lr must be in"):
+        FinetuneOptions(lr=0.0)
+
+
 def test_target_mount_height_has_one_range_everywhere():
     """Issue 14: it was (0, 10) in the tuner and [0, 10) in the node's settings."""
     from dadt_ros.dadt.tuner import FinetuneConfig

@@ -63,6 +63,9 @@ PAPER_RULES: dict[str, Any] = {
     "patience": 0,
     "time_budget_s": 0.0,
     "camera_view": "off",
+    # pinned, so that a changed tuner default leaves the paper's rows as they were
+    "lr": 2e-3,
+    "weight_decay": 0.01,
 }
 
 
@@ -88,6 +91,7 @@ class CellSpec:
     lambda_c: float = 1.0
     teacher_height: str = "off"
     ema_decay: float | None = None
+    lr: float | None = None  # None: the tuner's default peak learning rate
     head: str = "new"  # the paper's fresh head; "keep" starts from the init model's
     init: str = "source"
     pool: str = "target"
@@ -109,6 +113,61 @@ class CellSpec:
 SPEC_OPTIONS: tuple[str, ...] = tuple(
     f.name for f in dataclass_fields(CellSpec) if f.name in OPTION_NAMES
 )
+
+
+#: CellSpec fields whose None means the tuner's own default (not passed to it then).
+TUNER_DEFAULTED: tuple[str, ...] = ("lr",)
+
+#: The tuner's defaults that "user"-rule cells take from it, as they were when the first of
+#: those cells were computed. A default changed since then enters those cells' ids, so they
+#: are recomputed rather than reused under a rule they did not train with.
+USER_DEFAULTS_HASHED_FROM: dict[str, Any] = {
+    "lr": 2e-3,
+    "weight_decay": 0.01,
+    "patience": 0,
+    "time_budget_s": 0.0,
+    "checkpoint_rule": "auto",
+    "camera_view": "auto",
+}
+
+
+def user_defaults(head: str) -> dict[str, Any]:
+    """The tuner's defaults now, of the options :data:`USER_DEFAULTS_HASHED_FROM` names, for a
+    finetune whose head starts as ``head`` (the learning rate depends on it)."""
+    from dadt_ros.dadt.options import BY_NAME, LR_BY_HEAD
+
+    defaults = {name: BY_NAME[name].default for name in USER_DEFAULTS_HASHED_FROM}
+    return {**defaults, "lr": LR_BY_HEAD[head]}
+
+
+def training_rules(spec: CellSpec) -> dict[str, Any]:
+    """The training rules ``spec`` trains under: the paper's or the tuner's defaults, with the
+    options the spec gives itself (:data:`TUNER_DEFAULTED`)."""
+    rules = PAPER_RULES if spec.rules == "paper" else user_defaults(spec.head)
+    given = {name: getattr(spec, name) for name in TUNER_DEFAULTED}
+    return {**rules, **{name: v for name, v in given.items() if v is not None}}
+
+
+def rules_changed(spec: CellSpec) -> dict[str, Any]:
+    """The rules of :func:`training_rules` that differ from those every cell stored before
+    they were recorded trained under (hashed into the id only then, so those ids stay)."""
+    earlier = earlier_rules(spec.rules)
+    return {name: v for name, v in training_rules(spec).items() if v != earlier[name]}
+
+
+def earlier_rules(rules: str) -> dict[str, Any]:
+    return PAPER_RULES if rules == "paper" else USER_DEFAULTS_HASHED_FROM
+
+
+def rules_current(cell: dict[str, Any]) -> bool:
+    """Whether a stored cell trained under the rules its spec resolves to now (a changed
+    tuner default makes a user-rule cell stale: it waits to be recomputed)."""
+    known = {f.name for f in dataclass_fields(CellSpec)}
+    stored = cell.get("spec") or {}
+    spec = CellSpec(**{k: v for k, v in stored.items() if k in known})
+    given = {name: getattr(spec, name) for name in TUNER_DEFAULTED if getattr(spec, name)}
+    recorded = cell.get("training_rules") or {**earlier_rules(spec.rules), **given}
+    return spec.method is None or recorded == training_rules(spec)
 
 
 def variant_spec(
@@ -292,6 +351,11 @@ class CellRunner:
             if fields[key] == default:  # added later: at their default, hashes stay
                 fields.pop(key)
         fields["new_head"] = fields.pop("head") == "new"  # hashed under its former name
+        for name in TUNER_DEFAULTED:
+            fields.pop(name)  # hashed as resolved, below
+        changed = rules_changed(spec)
+        if changed:
+            fields["training_rules"] = changed
         names = {spec.target, *spec.eval_targets}
         decided_by = {
             "spec": fields,
@@ -412,9 +476,14 @@ class CellRunner:
         from dadt_ros.dadt.tuner import FinetuneConfig
 
         target = self.target_data(spec.target).target
+        options = {name: getattr(spec, name) for name in SPEC_OPTIONS}
+        options = {
+            name: v for name, v in options.items() if v is not None or name not in TUNER_DEFAULTED
+        }
+        if spec.rules == "paper":
+            options = {**PAPER_RULES, **options}
         return FinetuneConfig(
-            **{name: getattr(spec, name) for name in SPEC_OPTIONS},
-            **(PAPER_RULES if spec.rules == "paper" else {}),
+            **options,
             source_beams=target.source_beams,
             steps=self.protocol.steps,
             batch_size=self.protocol.batch_size,
@@ -450,6 +519,7 @@ class CellRunner:
             "label": spec.label,
             "spec": asdict(spec),
             "spec_id": spec_id,
+            "training_rules": training_rules(spec),
             "reused_from": None,
             "source": {"path": str(self.source_path), "sha256": self.source[1].weights_sha256},
             "train": None,

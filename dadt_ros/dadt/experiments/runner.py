@@ -17,7 +17,13 @@ from pathlib import Path
 from typing import Any
 
 from dadt_ros.dadt.experiments import studies as _studies  # noqa: F401  (registers them all)
-from dadt_ros.dadt.experiments.cells import CellRunner, CellSpec, CellStore, atomic_write_json
+from dadt_ros.dadt.experiments.cells import (
+    CellRunner,
+    CellSpec,
+    CellStore,
+    atomic_write_json,
+    rules_current,
+)
 from dadt_ros.dadt.experiments.claims import Claims
 from dadt_ros.dadt.experiments.protocol import (
     REAL_BLOCK,
@@ -203,12 +209,14 @@ def _save_targets(out_dir: Path, runner: CellRunner) -> None:
 
 
 def fresh_cells(cells: dict[str, dict], protocol: Protocol) -> dict[str, dict]:
-    """Cells made under this protocol's budget (older ones wait to be recomputed)."""
+    """Cells made under this protocol's budget and today's training rules (older ones wait to
+    be recomputed)."""
     wanted = {"steps": protocol.steps, "batch_size": protocol.batch_size, "quick": protocol.quick}
     return {
         k: c
         for k, c in cells.items()
         if all(c.get("protocol", {}).get(key) == v for key, v in wanted.items())
+        and rules_current(c)
     }
 
 
