@@ -271,7 +271,7 @@ def test_spec_id_follows_the_training_rules_a_cell_resolves(quick_run, monkeypat
 
     protocol = quick_run["protocol"]
     runner = CellRunner(quick_run["out"], protocol, quick_run["source"], progress=False)
-    paper = plan_table1(protocol)[1]
+    paper = next(s for s in plan_table1(protocol) if s.method is not None)
     assert paper.method is not None and paper.rules == "paper"
     user = replace(paper, rules="user")
     ids = {name: runner.spec_id(spec) for name, spec in (("paper", paper), ("user", user))}
