@@ -233,9 +233,14 @@ def test_report_has_the_tables_and_links_existing_pngs(quick_run):
         "Table III",
         "Regulariser weight",
         "Teacher height",
+        "Learning rate of a finetune with the head kept",
     )
     for title in (*titles, "Table IV", "Table V", "Figures"):
         assert f"## {title}" in report
+    rates = report.split("## Learning rate of a finetune")[1].split("\n## ")[0]
+    for lr in ("0.002", "0.0005", "0.0002"):  # each rate has a finished row for both methods
+        rows = [r for r in rates.splitlines() if r.startswith(("| vanilla |", "| DADT |"))]
+        assert sum(f"| {lr} |" in r and "pending" not in r for r in rows) == 2, lr
     assert "gap (DADT - vanilla)" in report and "Teacher's added cost" in report
     assert "dadt experiment all --out" in report and "Quick mode" in report
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
@@ -289,6 +294,26 @@ def test_spec_id_follows_the_training_rules_a_cell_resolves(quick_run, monkeypat
     monkeypatch.setattr(cells_module, "USER_DEFAULTS_HASHED_FROM", earlier)
     assert runner.spec_id(user) != ids["user"]
     assert runner.spec_id(paper) == ids["paper"]
+
+
+def test_a_cell_is_current_while_its_training_rules_are(monkeypatch):
+    from dadt_ros.dadt import options
+    from dadt_ros.dadt.experiments.cells import CellSpec, rules_current, training_rules
+
+    spec = CellSpec("x", "sim_kitti", "vanilla_keep", 32, 0, "vanilla", ("sim_kitti",))
+    user = replace(spec, head="keep", rules="user")
+    cell = {"spec": {"method": "vanilla", "head": "keep", "rules": "user"}}
+    assert rules_current({"spec": {"method": None}})  # nothing trained, nothing to be stale
+    assert rules_current({"spec": {"method": "dadt"}})  # a paper-rule cell without its rules
+    legacy_current = rules_current(cell)  # stored before rules were: at the first default
+    assert legacy_current == (options.LR_BY_HEAD["keep"] == 2e-3)
+    recorded = {**cell, "training_rules": training_rules(user)}
+    assert rules_current(recorded)
+    monkeypatch.setattr(options, "LR_BY_HEAD", {**options.LR_BY_HEAD, "keep": 1e-5})
+    assert not rules_current(recorded)  # the default moved on: recompute
+    explicit = replace(user, lr=3e-4)
+    given = {"spec": {**cell["spec"], "lr": 3e-4}, "training_rules": training_rules(explicit)}
+    assert rules_current(given)  # a cell's own rate does not follow the default
 
 
 def test_stored_kept_head_cells_keep_their_ids(monkeypatch):

@@ -16,7 +16,7 @@ import re
 import shutil
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from dataclasses import fields as dataclass_fields
 from datetime import UTC, datetime
@@ -143,9 +143,13 @@ def user_defaults(head: str) -> dict[str, Any]:
 def training_rules(spec: CellSpec) -> dict[str, Any]:
     """The training rules ``spec`` trains under: the paper's or the tuner's defaults, with the
     options the spec gives itself (:data:`TUNER_DEFAULTED`)."""
-    rules = PAPER_RULES if spec.rules == "paper" else user_defaults(spec.head)
     given = {name: getattr(spec, name) for name in TUNER_DEFAULTED}
-    return {**rules, **{name: v for name, v in given.items() if v is not None}}
+    return resolved_rules(spec.rules, spec.head, given)
+
+
+def resolved_rules(rules: str, head: str, given: Mapping[str, Any]) -> dict[str, Any]:
+    base = PAPER_RULES if rules == "paper" else user_defaults(head)
+    return {**base, **{name: v for name, v in given.items() if v is not None}}
 
 
 def rules_changed(spec: CellSpec) -> dict[str, Any]:
@@ -161,13 +165,17 @@ def earlier_rules(rules: str) -> dict[str, Any]:
 
 def rules_current(cell: dict[str, Any]) -> bool:
     """Whether a stored cell trained under the rules its spec resolves to now (a changed
-    tuner default makes a user-rule cell stale: it waits to be recomputed)."""
-    known = {f.name for f in dataclass_fields(CellSpec)}
+    tuner default makes a user-rule cell stale: it waits to be recomputed). Read from the
+    stored spec's fields, with :class:`CellSpec`'s defaults for those it lacks."""
     stored = cell.get("spec") or {}
-    spec = CellSpec(**{k: v for k, v in stored.items() if k in known})
-    given = {name: getattr(spec, name) for name in TUNER_DEFAULTED if getattr(spec, name)}
-    recorded = cell.get("training_rules") or {**earlier_rules(spec.rules), **given}
-    return spec.method is None or recorded == training_rules(spec)
+    if stored.get("method") is None:
+        return True  # nothing trained
+    rules, head = stored.get("rules", "paper"), stored.get("head", "new")
+    given = {name: stored.get(name) for name in TUNER_DEFAULTED}
+    recorded = cell.get("training_rules")
+    if not recorded:  # stored before the rules were: the earlier ones, with the spec's own
+        recorded = {**earlier_rules(rules), **{k: v for k, v in given.items() if v is not None}}
+    return recorded == resolved_rules(rules, head, given)
 
 
 def variant_spec(
