@@ -15,6 +15,7 @@ def test_order_comes_from_the_registered_positions():
     expected = (
         "table1",
         "table1_keep",
+        "keep_lr",
         "real",
         "real_folds",
         "ablation",
