@@ -62,7 +62,9 @@ def nuscenes_frame(shared_data: Path) -> Path:
 @pytest.fixture
 def ros_domain(monkeypatch: pytest.MonkeyPatch) -> int:
     """A ROS_DOMAIN_ID of this test's own, exported to the process and its children."""
-    domain = next(_domain_ids) % 230
+    # 1..230: the counter starts at a pid-dependent offset and may wrap, and domain 0 (the
+    # default every stray process uses) is refused by the harness
+    domain = 1 + next(_domain_ids) % 230
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return domain
