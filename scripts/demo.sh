@@ -63,9 +63,16 @@ print(f"{len(det)} detections on frame {frame.frame_id}; picture: {path}")
 PY
 
 step "online loop: replay -> inference node -> adaptation node (DADT) -> validated hot-swap"
-bag=
+# The nodes get one stretch of frames; the test bag is a later stretch they never receive (2
+# frames apart, as in real_folds), so its "after" AP is scored on frames the tuner never saw.
 if [ -n "$kitti_root" ]; then
-  bag=$out/kitti_0005_100-132_fov.mcap
-  [ -f "$bag" ] || $dadt bag from-kitti "$kitti_root" --frames 100:132 --fov-only --out "$bag" > /dev/null
+  bag=$out/kitti_0005_88-120_fov.mcap
+  test_bag=$out/kitti_0005_122-132_fov.mcap
+  [ -f "$bag" ] || $dadt bag from-kitti "$kitti_root" --frames 88:120 --fov-only --out "$bag" > /dev/null
+  [ -f "$test_bag" ] || $dadt bag from-kitti "$kitti_root" --frames 122:132 --fov-only --out "$test_bag" > /dev/null
+else
+  bag=  # the bundled simulated bag
+  test_bag=$out/sim_hdl64_fov82_seed8.mcap
+  [ -f "$test_bag" ] || $dadt bag from-sim --sensor hdl64 --frames 10 --seed 8 --fov 82 --out "$test_bag" > /dev/null
 fi
-$dadt bringup ${bag:+--bag "$bag"} --params config/demo.yaml --render "$out/render"
+$dadt bringup ${bag:+--bag "$bag"} --test-bag "$test_bag" --params config/demo.yaml --render "$out/render"

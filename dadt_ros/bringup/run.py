@@ -15,7 +15,7 @@ import threading
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rclpy.executors import SingleThreadedExecutor
 
@@ -35,6 +35,9 @@ from dadt_ros.bringup.summary import BringupSummary
 from dadt_ros.nodes.lifecycle import ros_node, stop_on_signals
 from dadt_ros.paths import cache_dir, config_dir, share_dir
 
+if TYPE_CHECKING:
+    from dadt_ros.eval.before_after import HeldOut
+
 SAMPLE_BAG = ("hdl64", 60, 7)  # sensor, frames, seed of the bag made when bags/ has none
 
 
@@ -47,6 +50,9 @@ class BringupOptions:
     """What one ``dadt bringup`` runs (its options; paths checked by the command)."""
 
     bag: Path | None = None  # None: the sample under bags/, else a simulated one
+    # Labelled frames the nodes never receive, scored before and after: the test that the
+    # adaptation helps on data neither its training nor its gate saw.
+    test_bag: Path | None = None
     rate: float = 1.0
     adapt: bool = True
     record: Path | None = None
@@ -98,6 +104,10 @@ class Bringup:
             raise BringupError(
                 f"{self.bag} has no /points topic (topics: {sorted(self.info['topics'])})"
             )
+        if options.test_bag is not None:
+            test_topics = bag_info(Path(options.test_bag))["topics"]
+            if "/labels" not in test_topics:
+                raise BringupError(f"--test-bag {options.test_bag} has no /labels topic")
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         self.work_dir = Path(options.work_dir or cache_dir() / "bringup" / stamp).expanduser()
         self.work_dir.mkdir(parents=True, exist_ok=True)
@@ -291,7 +301,7 @@ class Bringup:
             base = default_checkpoint_path()
         summary.ap_lines = self._held_out_ap(base)
 
-    def _held_out(self, fraction: float):
+    def _held_out(self, fraction: float) -> HeldOut:
         """The frames the adaptation gate validated on (named in its buffer), or with
         ``--no-adapt`` the bag's frames the same rule would hold out."""
         from dadt_ros.eval.before_after import HeldOut
@@ -310,33 +320,54 @@ class Bringup:
         ]
         return HeldOut(frames, "held-out frames of the bag")
 
-    def _held_out_ap(self, base: Path) -> list[str]:
-        """AP lines of the base model and of the last published one on the held-out frames."""
-        from dadt_ros.eval.before_after import held_out_scores
+    def _test_frames(self) -> HeldOut:
+        """Every frame of ``--test-bag``: no node received them."""
+        from dadt_ros.data.bags import read_bag
+        from dadt_ros.eval.before_after import HeldOut
+        from dadt_ros.runtime.adaptation import split_ring_column
 
+        assert self.options.test_bag is not None
+        frames = [split_ring_column(f) for f in read_bag(self.options.test_bag)]
+        return HeldOut(frames, "frames of the test bag, which no node received")
+
+    def _held_out_ap(self, base: Path) -> list[str]:
+        """AP lines of the base model and of the last published one on the held-out frames,
+        then on the test bag's frames when there is one."""
         status = self.monitor.status
         metric = str(status.get("metric", "kitti"))
-        held_out = self._held_out(float(status.get("val_fraction", 0.2))).labelled()
-        if not held_out.frames:
-            return [f"AP: no labelled {held_out.where} to evaluate on"]
         models = [("before", "base", base)]
         if self.monitor.updates:
             last = self.monitor.updates[-1]
             path = self.work_dir / f"{last.version}.pt"
             path.write_bytes(bytes(last.weights))
             models.append(("after", last.version, path))
-        name = "moderate 3D AP R40" if metric == "kitti" else "LEVEL_1 AP"
-        lines = [
-            f"AP ({metric} {name}, mean over classes; {len(held_out.frames)} {held_out.where}: "
-            f"{', '.join(held_out.names)}):"
-        ]
-        for score in held_out_scores(models, held_out, metric):
-            lines.append(
-                f"  {score.label:6s} {score.score:6.2f}  ({score.version}: {score.checkpoint})"
-            )
-        if len(models) == 1:
-            lines.append("  after: no model update was published")
+        splits = [self._held_out(float(status.get("val_fraction", 0.2)))]
+        if self.options.test_bag is not None:
+            splits.append(self._test_frames())
+        lines = []
+        for split in splits:
+            lines += _ap_lines(models, split.labelled(), metric)
         return lines
+
+
+def _ap_lines(models: list[tuple[str, str, Path]], held_out: HeldOut, metric: str) -> list[str]:
+    """One heading naming the frames, then one line per model (or why there is none)."""
+    from dadt_ros.eval.before_after import held_out_scores
+
+    if not held_out.frames:
+        return [f"AP: no labelled {held_out.where} to evaluate on"]
+    name = "moderate 3D AP R40" if metric == "kitti" else "LEVEL_1 AP"
+    lines = [
+        f"AP ({metric} {name}, mean over classes; {len(held_out.frames)} {held_out.where}: "
+        f"{', '.join(held_out.names)}):"
+    ]
+    for score in held_out_scores(models, held_out, metric):
+        lines.append(
+            f"  {score.label:6s} {score.score:6.2f}  ({score.version}: {score.checkpoint})"
+        )
+    if len(models) == 1:
+        lines.append("  after: no model update was published")
+    return lines
 
 
 def run_bringup(options: BringupOptions) -> int:

@@ -27,6 +27,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "60-frame HDL-64 bag made once in the cache)",
     )
     parser.add_argument(
+        "--test-bag",
+        type=Path,
+        metavar="BAG",
+        help="labelled frames no node receives: the base and the adapted model are also scored "
+        "on them, the honest test of the adaptation (e.g. a later stretch of the same drive)",
+    )
+    parser.add_argument(
         "--rate",
         type=non_negative_float,
         default=1.0,
@@ -80,16 +87,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
-    for name in ("params", "checkpoint", "bag"):
+    for name in ("params", "checkpoint", "bag", "test_bag"):
         path = getattr(args, name)
         if path is not None and not path.exists():
-            raise FileNotFoundError(f"--{name} {path} does not exist")
+            raise FileNotFoundError(f"--{name.replace('_', '-')} {path} does not exist")
     if args.record is not None and args.record.exists():
         raise FileExistsError(f"--record {args.record} exists; choose a new file")
     from dadt_ros.bringup import BringupOptions, run_bringup
 
     options = BringupOptions(
         bag=args.bag,
+        test_bag=args.test_bag,
         rate=args.rate,
         adapt=args.adapt,
         record=args.record,

@@ -35,6 +35,13 @@ def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_bag(tmp_path_factory.mktemp("bag") / "run.mcap", sensor_frames(8)).path
 
 
+@pytest.fixture(scope="module")
+def test_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Frames of another drive: the nodes never receive them."""
+    frames = sensor_frames(3, seed=8)
+    return write_bag(tmp_path_factory.mktemp("test_bag") / "test.mcap", frames).path
+
+
 @pytest.fixture
 def checkpoint(tmp_path: Path) -> Path:
     return tiny_checkpoint(tmp_path / "v0.pt")
@@ -55,12 +62,17 @@ def test_bad_options_give_one_clear_error(tmp_path, bag, capsys):
     assert f"--params {tmp_path / 'nope.yaml'} does not exist" in capsys.readouterr().err
     assert main(["bringup", "--bag", str(bag), "--record", str(bag)]) == 1
     assert "exists; choose a new file" in capsys.readouterr().err
+    assert main(["bringup", "--test-bag", str(tmp_path / "nope.mcap")]) == 1
+    assert f"--test-bag {tmp_path / 'nope.mcap'} does not exist" in capsys.readouterr().err
+    unlabelled = write_bag(tmp_path / "x.mcap", sensor_frames(1), labels_topic="/other").path
+    assert main(["bringup", "--bag", str(bag), "--test-bag", str(unlabelled)]) == 1
+    assert "has no /labels topic" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["bringup", "--adapt-timeout", "0"])
     assert "expected a number > 0" in capsys.readouterr().err
 
 
-def test_bringup_adapts_swaps_and_reports(ros_domain, tmp_path, bag, checkpoint):
+def test_bringup_adapts_swaps_and_reports(ros_domain, tmp_path, bag, test_bag, checkpoint):
     """The children's ROS log lines carry no message text here: readiness, swaps and counts
     must come from the graph, /diagnostics and the topics."""
     params = tmp_path / "params.yaml"
@@ -83,6 +95,8 @@ def test_bringup_adapts_swaps_and_reports(ros_domain, tmp_path, bag, checkpoint)
             str(renders),
             "--work-dir",
             str(tmp_path / "work"),
+            "--test-bag",
+            str(test_bag),
         ),
         ros_env(RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] [{name}]"),
     )
@@ -95,9 +109,10 @@ def test_bringup_adapts_swaps_and_reports(ros_domain, tmp_path, bag, checkpoint)
     assert "model updates: 1 published, 1 applied, 0 refused" in output
     assert re.search(r"swap v0 -> adapt-0001: validated in \d+ ms", output), output
     assert "runs 1 accepted, 0 rejected" in output
-    before = re.search(r"before +([\d.]+) +\(base", output)
-    after = re.search(r"after +([\d.]+) +\(adapt-0001", output)
-    assert before and after, output
+    # Scored twice: on the gate's held-out frames, then on the test bag no node received.
+    assert len(re.findall(r"before +[\d.]+ +\(base", output)) == 2, output
+    assert len(re.findall(r"after +[\d.]+ +\(adapt-0001", output)) == 2, output
+    assert re.search(r"[123] frames of the test bag, which no node received: \d{6}", output), output
     assert f"8 PNGs in {renders}" in output and len(list(renders.glob("*.png"))) == 8
     assert read_detections(record), "the recording holds no detections"
     inference_log = (tmp_path / "work" / "logs" / "inference.log").read_text()
