@@ -116,8 +116,6 @@ def start_wins(result: FinetuneResult, config: FinetuneConfig) -> bool:
     """Whether the model the run started from is the better one to hand back: it scored
     higher on the validation frames, and it is the same detector (its own head and
     classes: a new head or other classes would not be what was asked for)."""
-    if result.start_val_score is None or config.head != "keep" or config.classes:
-        return False
-    if result.fresh_classes:
+    if result.start_val_score is None or not result.start_is_init:
         return False
     return result.start_val_score > result.val_score  # a tie keeps the finetune, as the node does

@@ -88,6 +88,9 @@ class FinetuneResult:
     #: The validation score of the model the run started from, on the same frames: what
     #: ``dadt finetune``'s gate compares the kept checkpoint with (None: nothing validated).
     start_val_score: float | None = None
+    #: The student started as ``init`` itself (its head, all its classes): then
+    #: ``start_val_score`` is the score of ``init``, and the gates need not score it again.
+    start_is_init: bool = False
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
@@ -484,6 +487,7 @@ def finetune(
         camera_view=camera_view,
         fresh_classes=fresh_classes,
         start_val_score=start_score,
+        start_is_init=config.head == "keep" and not config.classes and not fresh_classes,
     )
     (out_dir / "result.json").write_text(json.dumps(result.to_json(), indent=2))
     return result

@@ -69,7 +69,10 @@ def _train(job: dict[str, Any]) -> dict[str, Any]:
         )
     except FloatingPointError as exc:
         return {"status": "diverged", "reason": f"non-finite loss: {exc}"}
-    base_ap = float(scorer(job["base_checkpoint"], val, job["metric"]))
+    if result.start_is_init and result.start_val_score is not None:
+        base_ap = float(result.start_val_score)  # the tuner scored the base on these frames
+    else:
+        base_ap = float(scorer(job["base_checkpoint"], val, job["metric"]))
     model, meta = load_checkpoint(result.checkpoint)
     base_version = job["base_version"]
     if not base_version:

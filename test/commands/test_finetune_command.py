@@ -103,6 +103,7 @@ def test_the_gate_writes_the_starting_model_when_no_checkpoint_beats_it(
     captured = capsys.readouterr()
     result = json.loads(captured.out.strip().splitlines()[-1])
     assert result["kept"] == "start" and result["start_val_score"] == 50.0
+    assert result["start_is_init"] is True
     assert "writing the starting model" in captured.err
 
     def digest(path):
@@ -118,3 +119,8 @@ def test_the_gate_writes_the_starting_model_when_no_checkpoint_beats_it(
     assert _finetune(hdl32_root, tiny, out, "--method", "vanilla") == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["kept"] != "start" and result["start_val_score"] == 5.0
+    # a new head starts as another detector: its start is no model to hand back
+    scores = iter([50.0, 10.0, 12.0, 11.0, 9.0, 8.0])
+    assert _finetune(hdl32_root, tiny, out, "--method", "vanilla", "--head", "new") == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["kept"] != "start" and result["start_is_init"] is False

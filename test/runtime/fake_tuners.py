@@ -55,6 +55,13 @@ def better(init, frames, config, out_dir, *, val_frames=None, progress=True) -> 
     return _result(init, out_dir, config, BASE_AP + 10.0)
 
 
+def scores_its_start(init, frames, config, out_dir, *, val_frames=None, progress=True):
+    """A run that scored the base itself (head kept): the worker must not score it again."""
+    result = _result(init, out_dir, config, BASE_AP + 10.0)
+    result.start_val_score, result.start_is_init = BASE_AP - 5.0, True
+    return result
+
+
 def worse(init, frames, config, out_dir, *, val_frames=None, progress=True) -> FinetuneResult:
     return _result(init, out_dir, config, BASE_AP - 20.0)
 

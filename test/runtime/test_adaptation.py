@@ -220,6 +220,15 @@ def test_accepted_run_is_published_and_becomes_the_parent_of_the_next(tmp_path, 
     assert not list((tmp_path / "buffer" / "adaptation" / "runs").iterdir())
 
 
+def test_the_base_score_the_tuner_measured_is_the_gates(tmp_path, base_checkpoint):
+    """One score of the base per run: the tuner's own, on the frames the checkpoints were
+    validated on (the injected scorer would say 50)."""
+    adapt, finished = manager(filled_buffer(tmp_path, 6), base_checkpoint, "scores_its_start")
+    outcome = run_once(adapt, finished)
+    assert outcome.status == "accepted", outcome.reason
+    assert (outcome.val_ap, outcome.base_ap) == (60.0, 45.0)
+
+
 def test_non_finite_loss_is_a_diverged_run(tmp_path, base_checkpoint):
     adapt, finished = manager(filled_buffer(tmp_path, 6), base_checkpoint, "non_finite")
     outcome = run_once(adapt, finished)
