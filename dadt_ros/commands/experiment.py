@@ -20,11 +20,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Run one experiment of the DADT paper (table1: AP vs frames on simulated KITTI/Waymo "
             "targets; real: real KITTI 0005; ablation; lambdas: smaller regulariser weights; "
-            "height: the teacher moved to the source sensor's mounting height; continual; semi; figures; "
-            "table1_keep and real_folds: the defaults (head kept) on the simulated targets and "
-            "on real KITTI cross-validated; keep_lr: the learning rate of a kept-head finetune; or all) as cells (target, method, frames, seed): each "
-            "finetunes the source model and scores it on held-out frames, written to OUT/cells/ as it finishes. A second run skips "
-            "finished cells. OUT/report.md, OUT/results.json and PNGs are rewritten after every "
+            "height: the teacher moved to the source sensor's mounting height; continual; semi; "
+            "figures; table1_keep and real_folds: the defaults (head kept) on the simulated "
+            "targets and on real KITTI cross-validated; keep_lr and keep_lambdas: the learning "
+            "rate and DADT's regulariser weights of a kept-head finetune; or all) as cells "
+            "(target, method, frames, seed): each finetunes the source model and scores it on "
+            "held-out frames, written to OUT/cells/ as it finishes. A second run skips finished "
+            "cells. OUT/report.md, OUT/results.json and PNGs are rewritten after every "
             "experiment; 'report' only rebuilds them. See docs/results/README.md."
         ),
     )

@@ -128,6 +128,15 @@ def test_quick_run_writes_every_experiments_cells(quick_run):
         cells["lambdas__sim_kitti__dadt__n2__s0"]["reused_from"]
         == "table1__sim_kitti__dadt__n2__s0"
     )
+    # so do the kept-head ones; at lambda 1 and for vanilla they are table1_keep's cells
+    kept_small = cells["keep_lambdas__sim_kitti__dadt_keep_lambda0.1__n2__s0"]
+    assert kept_small["spec"]["lambda_o"] == kept_small["spec"]["lambda_c"] == 0.1
+    assert kept_small["spec"]["head"] == "keep" and kept_small["reused_from"] is None
+    for variant in ("dadt_keep", "vanilla_keep"):
+        assert (
+            cells[f"keep_lambdas__sim_kitti__{variant}__n2__s0"]["reused_from"]
+            == f"table1_keep__sim_kitti__{variant}__n2__s0"
+        )
     table1 = [s.key for s in plan_table1(quick_run["protocol"])]
     assert set(table1) <= set(cells)
     # the source model as it is, once per target: the direct-transfer rows
@@ -234,6 +243,7 @@ def test_report_has_the_tables_and_links_existing_pngs(quick_run):
         "Regulariser weight",
         "Teacher height",
         "Learning rate of a finetune with the head kept",
+        "Regulariser weight of DADT with the head kept",
     )
     for title in (*titles, "Table IV", "Table V", "Figures"):
         assert f"## {title}" in report
@@ -241,6 +251,10 @@ def test_report_has_the_tables_and_links_existing_pngs(quick_run):
     for lr in ("0.002", "0.0005", "0.0002"):  # each rate has a finished row for both methods
         rows = [r for r in rates.splitlines() if r.startswith(("| vanilla |", "| DADT |"))]
         assert sum(f"| {lr} |" in r and "pending" not in r for r in rows) == 2, lr
+    weights = report.split("## Regulariser weight of DADT")[1].split("\n## ")[0]
+    for lam in ("1", "0.3", "0.1"):  # a finished row per weight, with its gap to vanilla
+        row = next(r for r in weights.splitlines() if r.startswith(f"| DADT, lambda {lam} |"))
+        assert "pending" not in row and "(" in row.split("|")[-2], row
     assert "gap (DADT - vanilla)" in report and "Teacher's added cost" in report
     assert "dadt experiment all --out" in report and "Quick mode" in report
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
