@@ -16,7 +16,7 @@ def test_order_comes_from_the_registered_positions():
         "table1",
         "table1_keep",
         "keep_lr",
-        "keep_lambdas",
+        "keep_dadt",
         "real",
         "real_folds",
         "ablation",

@@ -128,15 +128,21 @@ def test_quick_run_writes_every_experiments_cells(quick_run):
         cells["lambdas__sim_kitti__dadt__n2__s0"]["reused_from"]
         == "table1__sim_kitti__dadt__n2__s0"
     )
-    # so do the kept-head ones; at lambda 1 and for vanilla they are table1_keep's cells
-    kept_small = cells["keep_lambdas__sim_kitti__dadt_keep_lambda0.1__n2__s0"]
+    # so do the kept-head ones, and the teacher row keeps the target's height; vanilla and
+    # DADT's defaults are table1_keep's cells
+    kept_small = cells["keep_dadt__sim_kitti__dadt_keep_lambda0.1__n2__s0"]
     assert kept_small["spec"]["lambda_o"] == kept_small["spec"]["lambda_c"] == 0.1
     assert kept_small["spec"]["head"] == "keep" and kept_small["reused_from"] is None
-    for variant in ("dadt_keep", "vanilla_keep"):
-        assert (
-            cells[f"keep_lambdas__sim_kitti__{variant}__n2__s0"]["reused_from"]
-            == f"table1_keep__sim_kitti__{variant}__n2__s0"
-        )
+    teacher_off = cells["keep_dadt__sim_waymo__dadt_keep_teacher_off__n2__s0"]
+    assert teacher_off["spec"]["teacher_height"] == "off"
+    assert teacher_off["finetune"]["teacher_z_shift"] == 0.0
+    assert "keep_dadt__sim_waymo__dadt_keep_lambda0.1__n2__s0" not in cells  # sim_kitti only
+    for target in ("sim_kitti", "sim_waymo"):
+        for variant in ("dadt_keep", "vanilla_keep"):
+            assert (
+                cells[f"keep_dadt__{target}__{variant}__n2__s0"]["reused_from"]
+                == f"table1_keep__{target}__{variant}__n2__s0"
+            )
     table1 = [s.key for s in plan_table1(quick_run["protocol"])]
     assert set(table1) <= set(cells)
     # the source model as it is, once per target: the direct-transfer rows
@@ -243,7 +249,7 @@ def test_report_has_the_tables_and_links_existing_pngs(quick_run):
         "Regulariser weight",
         "Teacher height",
         "Learning rate of a finetune with the head kept",
-        "Regulariser weight of DADT with the head kept",
+        "DADT's settings with the head kept",
     )
     for title in (*titles, "Table IV", "Table V", "Figures"):
         assert f"## {title}" in report
@@ -251,10 +257,10 @@ def test_report_has_the_tables_and_links_existing_pngs(quick_run):
     for lr in ("0.002", "0.0005", "0.0002"):  # each rate has a finished row for both methods
         rows = [r for r in rates.splitlines() if r.startswith(("| vanilla |", "| DADT |"))]
         assert sum(f"| {lr} |" in r and "pending" not in r for r in rows) == 2, lr
-    weights = report.split("## Regulariser weight of DADT")[1].split("\n## ")[0]
-    for lam in ("1", "0.3", "0.1"):  # a finished row per weight, with its gap to vanilla
-        row = next(r for r in weights.splitlines() if r.startswith(f"| DADT, lambda {lam} |"))
-        assert "pending" not in row and "(" in row.split("|")[-2], row
+    settings = report.split("## DADT's settings with the head kept")[1].split("\n## ")[0]
+    rows = [r for r in settings.splitlines() if r.startswith("| DADT")]
+    assert len(rows) == 2 + 4  # defaults and teacher on both targets, two lambdas on one
+    assert all("pending" not in r and "(" in r.split("|")[-2] for r in rows), rows
     assert "gap (DADT - vanilla)" in report and "Teacher's added cost" in report
     assert "dadt experiment all --out" in report and "Quick mode" in report
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
