@@ -31,19 +31,14 @@ from dadt_ros.dadt.experiments.tables import (
     target_metrics,
 )
 
-#: variant, label, options over ``dadt_keep``'s, whether it runs on every target (else only on
-#: the lambdas study's target). The teacher-height row runs on both: the shift is 0.13 m on
-#: sim_kitti, 0.58 m on sim_waymo.
+#: variant, what it changes (its row reads "DADT, <that>"), options over ``dadt_keep``'s, and
+#: whether it runs on every target (else only on the lambdas study's target). The teacher row
+#: runs on both: the teacher's shift is 0.13 m on sim_kitti, 0.58 m on sim_waymo.
 ROWS: tuple[tuple[str, str, dict[str, Any], bool], ...] = (
-    ("dadt_keep", "DADT (defaults: lambda 1, teacher auto)", {}, True),
-    (
-        "dadt_keep_teacher_off",
-        "DADT, teacher at the target's height",
-        {"teacher_height": "off"},
-        True,
-    ),
-    ("dadt_keep_lambda0.3", "DADT, lambda 0.3", {"lambda_o": 0.3, "lambda_c": 0.3}, False),
-    ("dadt_keep_lambda0.1", "DADT, lambda 0.1", {"lambda_o": 0.1, "lambda_c": 0.1}, False),
+    ("dadt_keep", "defaults (lambda 1, teacher auto)", {}, True),
+    ("dadt_keep_teacher_off", "teacher at the target's height", {"teacher_height": "off"}, True),
+    ("dadt_keep_lambda0.3", "lambda 0.3", {"lambda_o": 0.3, "lambda_c": 0.3}, False),
+    ("dadt_keep_lambda0.1", "lambda 0.1", {"lambda_o": 0.1, "lambda_c": 0.1}, False),
 )
 CAR_BOX_METRICS = ("kitti_3d_mod/Car", "kitti_bev_mod/Car")
 
@@ -68,7 +63,7 @@ def plan(protocol: Protocol) -> list[CellSpec]:
                             frames,
                             seed,
                             base="dadt_keep",
-                            label=label,
+                            label=f"DADT, {label}",
                             **options,
                         )
                     )
@@ -105,7 +100,7 @@ def report_section(protocol: Protocol, cells: Cells, out_dir: Path, info: dict) 
             gaps[label] = gap
             data[variant] = row_data(members, vanilla, cells, name, metrics.primary)
             rows.append(
-                [label, stat_text(members, cells, name, metrics.primary)]
+                [f"DADT, {label}", stat_text(members, cells, name, metrics.primary)]
                 + [stat_text(members, cells, name, m) for m in CAR_BOX_METRICS]
                 + [f"{gap.text()} ({gap.verdict()})"]
             )
