@@ -328,6 +328,9 @@ class Bringup:
 
         assert self.options.test_bag is not None
         frames = [split_ring_column(f) for f in read_bag(self.options.test_bag)]
+        for frame in frames:  # named by stamp, as the adaptation node names what it buffers
+            if frame.stamp_ns:
+                frame.frame_id = str(frame.stamp_ns)
         return HeldOut(frames, "frames of the test bag, which no node received")
 
     def _held_out_ap(self, base: Path) -> list[str]:

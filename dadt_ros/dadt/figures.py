@@ -55,8 +55,10 @@ def plot_ap_vs_frames(
     path: str | Path,
     title: str = "AP vs. labelled target frames",
     ylabel: str = "AP",
+    reference: tuple[str, float] | None = None,
 ) -> Path:
-    """One line per method: mean AP over seeds at each frame count, with a +- std band."""
+    """One line per method: mean AP over seeds at each frame count, with a +- std band;
+    ``reference`` (label, AP) is drawn as a dashed horizontal line, the bar to clear."""
     if not results:
         raise FigureError("results is empty: no method to plot")
     fig = Figure(figsize=(6.4, 4.4))
@@ -83,6 +85,8 @@ def plot_ap_vs_frames(
         )
         ax.fill_between(frames, mean - std, mean + std, color=colour, alpha=0.15, linewidth=0)
         all_frames.update(frames)
+    if reference is not None:
+        ax.axhline(reference[1], color="0.4", linestyle="--", label=reference[0])
     ax.set_xticks(sorted(all_frames))
     ax.set_xlabel("labelled target frames")
     ax.set_ylabel(ylabel)

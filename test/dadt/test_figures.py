@@ -27,6 +27,17 @@ def test_ap_vs_frames_writes_a_png(tmp_path):
     }
     path = plot_ap_vs_frames(results, tmp_path / "sub" / "ap.png", "Car AP", "AP R40 (%)")
     assert path == tmp_path / "sub" / "ap.png" and _is_png(path)
+    # the bar to clear, as a dashed grey line across the plot: grey pixels appear
+    barred = plot_ap_vs_frames(
+        results, tmp_path / "bar.png", "Car AP", reference=("direct transfer", 22.0)
+    )
+    plain = plot_ap_vs_frames(results, tmp_path / "plain.png", "Car AP")
+
+    def grey(png):
+        rgb = imread(png)[..., :3]
+        return int((np.abs(rgb - 0.4).max(axis=-1) < 0.05).sum())
+
+    assert grey(barred) > grey(plain) + 100
 
 
 @pytest.mark.parametrize(

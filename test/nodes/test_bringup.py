@@ -112,7 +112,9 @@ def test_bringup_adapts_swaps_and_reports(ros_domain, tmp_path, bag, test_bag, c
     # Scored twice: on the gate's held-out frames, then on the test bag no node received.
     assert len(re.findall(r"before +[\d.]+ +\(base", output)) == 2, output
     assert len(re.findall(r"after +[\d.]+ +\(adapt-0001", output)) == 2, output
-    assert re.search(r"[123] frames of the test bag, which no node received: \d{6}", output), output
+    assert re.search(r"[123] frames of the test bag, which no node received: \d{10,}", output), (
+        output
+    )
     assert f"8 PNGs in {renders}" in output and len(list(renders.glob("*.png"))) == 8
     assert read_detections(record), "the recording holds no detections"
     inference_log = (tmp_path / "work" / "logs" / "inference.log").read_text()

@@ -34,15 +34,16 @@ def _run(argv: list[str], timeout: float) -> subprocess.CompletedProcess:
     return done
 
 
-def test_soak_for_a_minute_crashes_nothing_and_accounts_for_every_cloud(ros_domain, tmp_path):
+def test_soak_for_half_a_minute_crashes_nothing_and_accounts_for_every_cloud(ros_domain, tmp_path):
+    """The soak benchmark's checks on a short run (CI time); benchmarks/soak.py runs it long."""
     bag = write_bag(tmp_path / "sim.mcap", sensor_frames(20, seed=3)).path
     checkpoint = tiny_checkpoint(tmp_path / "v0.pt")
     out = tmp_path / "soak.json"
-    argv = [str(BENCHMARKS / "soak.py"), "--minutes", "1", "--sample-s", "15"]
+    argv = [str(BENCHMARKS / "soak.py"), "--minutes", "0.5", "--sample-s", "10"]
     argv += ["--adapt-every", "0.1", "--steps", "2", "--bag", str(bag)]
     argv += ["--checkpoint", str(checkpoint), "--json", str(out)]
     argv += ["--work-dir", str(tmp_path / "work")]
-    done = _run(argv, 60 + 60)
+    done = _run(argv, 30 + 60)
     assert done.returncode == 0, done.stdout + done.stderr
     result = json.loads(out.read_text())
     assert result["crashes"] == {} and result["exits"] == {
@@ -51,7 +52,7 @@ def test_soak_for_a_minute_crashes_nothing_and_accounts_for_every_cloud(ros_doma
         "inference": 0,
     }
     minutes = result["minutes"]
-    assert len(minutes) == 4 and "t " in done.stdout and "RSS MB inf" in done.stdout
+    assert len(minutes) == 3 and "t " in done.stdout and "RSS MB inf" in done.stdout
     last = minutes[-1]
     assert last["clouds_in"] > 100 and last["answered"] > 0
     assert last["received"] >= last["answered"] + last["skipped"] + last["rejected"]

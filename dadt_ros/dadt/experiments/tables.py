@@ -228,8 +228,13 @@ def sweep(
     if series:
         path = out_dir / f"ap_vs_frames_{slug}.png"
         try:
+            bar = values[metrics.primary].mean if direct else None
             plot_ap_vs_frames(
-                series, path, f"{title}: {METRIC_NAMES[metrics.primary]}", ylabel=metrics.primary
+                series,
+                path,
+                f"{title}: {METRIC_NAMES[metrics.primary]}",
+                ylabel=metrics.primary,
+                reference=None if bar is None else ("direct transfer", bar),
             )
             section.add(f"![AP vs frames on {name}]({path.name})")
         except FigureError as error:
