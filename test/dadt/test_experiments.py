@@ -259,7 +259,7 @@ def test_report_has_the_tables_and_links_existing_pngs(quick_run):
         assert sum(f"| {lr} |" in r and "pending" not in r for r in rows) == 2, lr
     settings = report.split("## DADT's settings with the head kept")[1].split("\n## ")[0]
     rows = [r for r in settings.splitlines() if r.startswith("| DADT")]
-    assert len(rows) == 2 + 4  # defaults and teacher on both targets, two lambdas on one
+    assert len(rows) == 3 * 2 + 1  # defaults, teacher, lambda 0.3 on both; lambda 0.1 on one
     assert all("pending" not in r and "(" in r.split("|")[-2] for r in rows), rows
     assert "gap (DADT - vanilla)" in report and "Teacher's added cost" in report
     assert "dadt experiment all --out" in report and "Quick mode" in report

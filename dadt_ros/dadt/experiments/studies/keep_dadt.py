@@ -32,12 +32,13 @@ from dadt_ros.dadt.experiments.tables import (
 )
 
 #: variant, what it changes (its row reads "DADT, <that>"), options over ``dadt_keep``'s, and
-#: whether it runs on every target (else only on the lambdas study's target). The teacher row
-#: runs on both: the teacher's shift is 0.13 m on sim_kitti, 0.58 m on sim_waymo.
+#: whether it runs on every target (else only on the lambdas study's target). The teacher and
+#: lambda-0.3 rows run on both: the teacher's shift is 0.13 m on sim_kitti and 0.58 m on
+#: sim_waymo, where DADT's Car 3D AP trails most.
 ROWS: tuple[tuple[str, str, dict[str, Any], bool], ...] = (
     ("dadt_keep", "defaults (lambda 1, teacher auto)", {}, True),
     ("dadt_keep_teacher_off", "teacher at the target's height", {"teacher_height": "off"}, True),
-    ("dadt_keep_lambda0.3", "lambda 0.3", {"lambda_o": 0.3, "lambda_c": 0.3}, False),
+    ("dadt_keep_lambda0.3", "lambda 0.3", {"lambda_o": 0.3, "lambda_c": 0.3}, True),
     ("dadt_keep_lambda0.1", "lambda 0.1", {"lambda_o": 0.1, "lambda_c": 0.1}, False),
 )
 CAR_BOX_METRICS = ("kitti_3d_mod/Car", "kitti_bev_mod/Car")
