@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 from dadt_ros.dadt.options import add_arguments, from_arguments
 
 if TYPE_CHECKING:
-    from dadt_ros.dadt.tuner import FinetuneConfig, FinetuneResult
+    from dadt_ros.dadt.tuner import FinetuneResult
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -91,7 +91,7 @@ def handler(args: argparse.Namespace) -> int:
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     written = result.checkpoint
-    if args.gate and start_wins(result, config):
+    if args.gate and start_wins(result):
         written = Path(init)
         result.kept = "start"
         print(
@@ -112,7 +112,7 @@ def handler(args: argparse.Namespace) -> int:
     return 0
 
 
-def start_wins(result: FinetuneResult, config: FinetuneConfig) -> bool:
+def start_wins(result: FinetuneResult) -> bool:
     """Whether the model the run started from is the better one to hand back: it scored
     higher on the validation frames, and it is the same detector (its own head and
     classes: a new head or other classes would not be what was asked for)."""
