@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import warnings
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -44,7 +45,6 @@ class OnnxDense:
     """``engine(canvas) -> {name: map}``, the same maps ``module(canvas)`` gives in fp32."""
 
     def __init__(self, module: nn.Module, example: torch.Tensor, threads: int) -> None:
-        import onnxruntime as ort
 
         module = module.eval()
         with torch.no_grad():
@@ -64,23 +64,36 @@ class OnnxDense:
                 opset_version=17,
                 dynamo=False,
             )
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = max(1, threads)
-        options.inter_op_num_threads = 1
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        options.log_severity_level = 3
-        # ONNX Runtime's threads otherwise spin after each run, taking the cores from PyTorch's
-        # sparse 3D encoder that runs next on the same frame.
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        self.session = ort.InferenceSession(
-            buffer.getvalue(), options, providers=["CPUExecutionProvider"]
-        )
+        self._model = buffer.getvalue()
+        self._sessions: dict[int, Any] = {}
         self.names = names
         self.threads = max(1, threads)
+        self.session = self._session(self.threads)
+
+    def _session(self, threads: int) -> Any:
+        """The session for ``threads`` intra-op threads, made on first use: a session's thread
+        pool is fixed, and the thread governor may lower torch's count under load."""
+        session = self._sessions.get(threads)
+        if session is None:
+            import onnxruntime as ort
+
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = threads
+            options.inter_op_num_threads = 1
+            options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+            options.log_severity_level = 3
+            # ONNX Runtime's threads otherwise spin after each run, taking the cores from
+            # PyTorch's sparse 3D encoder that runs next on the same frame.
+            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+            session = ort.InferenceSession(self._model, options, providers=["CPUExecutionProvider"])
+            self._sessions[threads] = session
+        return session
 
     def __call__(self, canvas: torch.Tensor) -> dict[str, torch.Tensor]:
         array = np.ascontiguousarray(canvas.detach().float().cpu().numpy())
-        outputs = self.session.run(list(self.names), {"canvas": array})
+        # as many threads as torch uses now (at most the count the engine was made for)
+        session = self._session(max(1, min(self.threads, torch.get_num_threads())))
+        outputs = session.run(list(self.names), {"canvas": array})
         return {
             name: torch.from_numpy(value) for name, value in zip(self.names, outputs, strict=True)
         }

@@ -8,7 +8,12 @@ from dataclasses import dataclass
 
 from dadt_ros.compute.cpu import probe_cpu
 from dadt_ros.compute.precision import PRECISIONS, choose_precision, set_precision_override
-from dadt_ros.compute.threads import apply_threads, resolve_threads
+from dadt_ros.compute.threads import (
+    apply_threads,
+    govern_threads,
+    resolve_threads,
+    threads_follow_load,
+)
 
 #: Engines for the dense layers when serving (:mod:`dadt_ros.models.serving`).
 BACKENDS = ("auto", "torch", "onnxruntime")
@@ -87,6 +92,13 @@ def apply_compute_options(options: ComputeOptions, default_threads: int) -> str:
     _current = options
     set_precision_override(options.precision)
     threads = apply_threads(resolve_threads(options.threads, default_threads))
+    follow = threads_follow_load(options.threads)
+    govern_threads(threads if follow else None)
     choice = choose_precision("auto", "cpu", probe_cpu())
     what = "requested" if options.precision != "auto" else "chosen"
-    return f"compute: {choice.precision} {what} ({choice.reason}); {threads} threads"
+    how = (
+        f"up to {threads} threads, fewer while other work uses the cores"
+        if follow
+        else (f"{threads} threads")
+    )
+    return f"compute: {choice.precision} {what} ({choice.reason}); {how}"

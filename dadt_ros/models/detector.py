@@ -16,6 +16,7 @@ from torch import nn
 
 from dadt_ros.boxes import CLASS_NAMES
 from dadt_ros.compute.precision import PrecisionChoice, choose_precision, config_preference
+from dadt_ros.compute.threads import tick_threads
 from dadt_ros.data.frame import Detections
 
 # Importing the component modules registers their names.
@@ -205,6 +206,8 @@ class Detector(nn.Module):
         """Boxes per frame from ``(N, >=4)`` points (x, y, z, intensity 0..1), LiDAR frame."""
         if len(points_list) == 0:
             return []
+        if self.device.type == "cpu":
+            tick_threads()  # follow the load between frames, in the thread that runs them
         was_training = self.training
         self.eval()
         try:

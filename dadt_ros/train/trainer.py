@@ -19,6 +19,7 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, DistributedSampler
 
+from dadt_ros.compute.threads import tick_threads
 from dadt_ros.models.checkpoint import save_checkpoint
 from dadt_ros.models.detector import Detector, unwrap
 from dadt_ros.train.dataset import DetectionDataset, batch_to, collate
@@ -205,6 +206,8 @@ class Trainer:
     # ---------------------------------------------------------------- loop
 
     def train_step(self, batch: dict) -> dict[str, float]:
+        if self.device.type == "cpu":
+            tick_threads()  # follow the load between steps
         self.net.train()
         batch = batch_to(batch, self.device)
         loss, logs = self.compute_loss(self.net, batch)
