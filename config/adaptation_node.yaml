@@ -74,4 +74,7 @@
     worker_nice: 10
     # Precision of the trainer's dense layers: auto (bf16 only on a CPU with native bf16), fp32, bf16.
     precision: auto
+    # Device of the trainer (student and teacher): auto (the first CUDA GPU where torch sees one
+    # and spconv is a CUDA build, else the CPU), cpu, cuda or cuda:N.
+    device: auto
     seed: 0

@@ -1,5 +1,5 @@
-"""``dadt doctor``: what this machine can do, what dadt_ros would choose on it, and how fast the
-shipped model runs here."""
+"""``dadt doctor``: what this machine can do (CPU, GPU, spconv's build), what dadt_ros would choose
+on it (device, precision, engine, threads) and why, and how fast the shipped model runs here."""
 
 from __future__ import annotations
 
@@ -14,10 +14,11 @@ from dadt_ros.compute.options import add_compute_arguments
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "doctor",
-        help="CPU features, the precision/engine/threads chosen here, and a measured latency",
+        help="CPU/GPU features, the device/precision/engine/threads chosen here, and a latency",
         description="Print the CPU's capability as PyTorch sees it (native bf16: AVX-512 BF16 or "
-        "AMX), the precision, dense-layer engine and threads dadt_ros picks on it and why, then "
-        "time the shipped model on a simulated 64-beam frame for --seconds.",
+        "AMX), the GPUs torch sees and whether spconv is a CUDA build, the device, precision, "
+        "dense-layer engine and threads dadt_ros picks on it and why, then time the shipped "
+        "model on a simulated 64-beam frame for --seconds.",
     )
     add_compute_arguments(parser)
     parser.add_argument("--seconds", type=float, default=5.0, help="how long to time inference")
@@ -55,16 +56,20 @@ def report(args: argparse.Namespace) -> dict:
     import torch
 
     from dadt_ros.compute.cpu import probe_cpu
+    from dadt_ros.compute.device import current_device, probe_devices
     from dadt_ros.compute.onnx_dense import onnxruntime_available
     from dadt_ros.compute.threads import inference_threads, worker_threads
     from dadt_ros.models.serving import load_for_serving
 
     features = probe_cpu()
+    device = current_device()  # --device, resolved by dadt_ros.cli before this runs
     model, meta, plan = load_for_serving(None)
     points = simulated_frame()
     return {
         "cpu": features.as_dict(),
         "torch": torch.__version__,
+        "gpu": probe_devices().as_dict(),
+        "device": {"chosen": device.device, "requested": device.requested, "reason": device.reason},
         "onnxruntime": onnxruntime_available(),
         "threads": {
             "this_process": torch.get_num_threads(),
@@ -92,6 +97,8 @@ def handler(args: argparse.Namespace) -> int:
         + (f"; oneDNN capped at {cpu['onednn_max_isa']}" if cpu["onednn_max_isa"] else ""),
         f"  native bf16: {'yes' if cpu['native_bf16'] else 'no'}",
         f"torch {result['torch']}; onnxruntime {'installed' if result['onnxruntime'] else 'absent'}",
+        gpu_line(result["gpu"]),
+        f"device: {result['device']['chosen']} ({result['device']['reason']})",
         f"precision: {result['precision']['chosen']} ({result['precision']['reason']})",
         f"serving: {serving_line(result['serving'])}",
         "threads: this command {this_process}; inference node {inference_node_default}; "
@@ -106,8 +113,15 @@ def handler(args: argparse.Namespace) -> int:
     return 0
 
 
+def gpu_line(gpu: dict) -> str:
+    cuda = f"CUDA {gpu['torch_cuda']}" if gpu["torch_cuda"] else "a CPU build"
+    gpus = ", ".join(gpu["gpus"]) or "none"
+    return f"gpu: torch is {cuda}; GPUs seen: {gpus}; spconv: {gpu['spconv_note']}"
+
+
 def serving_line(plan: dict) -> str:
     layout = ""
     if plan["backend"] == "torch":
         layout = ", channels-last" if plan["channels_last"] else ", NCHW"
-    return f"{plan['backend']} {plan['precision']}{layout} ({plan['reason']})"
+    where = f" on {plan['device']}" if plan.get("device", "cpu") != "cpu" else ""
+    return f"{plan['backend']} {plan['precision']}{layout}{where} ({plan['reason']})"

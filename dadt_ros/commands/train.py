@@ -58,6 +58,7 @@ def handler(args: argparse.Namespace) -> int:
         Trainer,
         seed_everything,
     )
+    from dadt_ros.compute.device import current_device
     from dadt_ros.train.distributed import cleanup_distributed, init_distributed
 
     if not args.data.is_dir():
@@ -74,7 +75,7 @@ def handler(args: argparse.Namespace) -> int:
     frames = KittiDataset(args.data, split=args.split, fov_only=args.fov_only)
     if len(frames) == 0:
         raise ValueError(f"no labelled frames under {args.data}")
-    info = init_distributed()
+    info = init_distributed(device=current_device().device)  # --device, applied by dadt_ros.cli
     try:
         seed_everything(train_config.seed)
         model = build_detector(config["model"])

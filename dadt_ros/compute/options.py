@@ -7,6 +7,7 @@ import argparse
 from dataclasses import dataclass
 
 from dadt_ros.compute.cpu import probe_cpu
+from dadt_ros.compute.device import DeviceError, check_device, choose_device, set_current_device
 from dadt_ros.compute.precision import PRECISIONS, choose_precision, set_precision_override
 from dadt_ros.compute.threads import apply_threads, resolve_threads
 
@@ -14,6 +15,8 @@ from dadt_ros.compute.threads import apply_threads, resolve_threads
 BACKENDS = ("auto", "torch", "onnxruntime")
 
 HELP = {
+    "device": "device the models run on: auto takes the first CUDA GPU where torch sees one and "
+    "spconv is a CUDA build, else the CPU; cpu; cuda or cuda:N (an error where it is missing)",
     "precision": "numeric precision of the dense BEV encoder and head: auto uses bf16 only on a "
     "CPU with native bf16 (AVX-512 BF16 or AMX) or a bf16 GPU, else fp32",
     "backend": "engine for the dense layers when serving: auto measures PyTorch (channels-last "
@@ -28,8 +31,10 @@ class ComputeOptions:
     precision: str = "auto"
     backend: str = "auto"
     threads: int = 0
+    device: str = "auto"
 
     def __post_init__(self) -> None:
+        check_device(self.device)
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.backend not in BACKENDS:
@@ -38,11 +43,23 @@ class ComputeOptions:
 
 
 def add_compute_arguments(parser: argparse.ArgumentParser, serving: bool = True) -> None:
-    """``--precision``, ``--threads`` and (for commands that serve a model) ``--backend``."""
+    """``--device``, ``--precision``, ``--threads`` and (for commands that serve a model)
+    ``--backend``."""
+    parser.add_argument(
+        "--device", type=device_argument, default="auto", metavar="DEVICE", help=HELP["device"]
+    )
     parser.add_argument("--precision", choices=PRECISIONS, default="auto", help=HELP["precision"])
     if serving:
         parser.add_argument("--backend", choices=BACKENDS, default="auto", help=HELP["backend"])
     parser.add_argument("--threads", type=_threads, default=0, metavar="N", help=HELP["threads"])
+
+
+def device_argument(text: str) -> str:
+    """argparse ``type=`` for ``--device``: the value checked, not yet resolved."""
+    try:
+        return check_device(text)
+    except DeviceError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _threads(text: str) -> int:
@@ -63,6 +80,7 @@ def options_from_args(args: argparse.Namespace) -> ComputeOptions | None:
         precision=args.precision,
         backend=getattr(args, "backend", "auto"),
         threads=getattr(args, "threads", 0),
+        device=getattr(args, "device", "auto"),
     )
 
 
@@ -82,11 +100,20 @@ def set_current_options(options: ComputeOptions) -> None:
 
 def apply_compute_options(options: ComputeOptions, default_threads: int) -> str:
     """Make this process use ``options`` (threads default to ``default_threads``); returns the
-    one line that says what was chosen and why, for the log."""
+    one line that says what was chosen and why, for the log. The device is resolved here
+    (:func:`~dadt_ros.compute.device.choose_device`: an unavailable ``cuda`` raises
+    :class:`~dadt_ros.compute.device.DeviceError` before anything changes) and read back with
+    :func:`~dadt_ros.compute.device.current_device`."""
     global _current
+    device = choose_device(options.device)
     _current = options
+    set_current_device(device)
     set_precision_override(options.precision)
     threads = apply_threads(resolve_threads(options.threads, default_threads))
-    choice = choose_precision("auto", "cpu", probe_cpu())
+    features = None if device.cuda else probe_cpu()
+    choice = choose_precision("auto", device.device, features)
     what = "requested" if options.precision != "auto" else "chosen"
-    return f"compute: {choice.precision} {what} ({choice.reason}); {threads} threads"
+    return (
+        f"compute: device {device.summary()}; {choice.precision} {what} ({choice.reason}); "
+        f"{threads} threads"
+    )

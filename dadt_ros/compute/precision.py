@@ -75,8 +75,11 @@ def choose_precision(
     if wanted == "fp32":
         return PrecisionChoice("fp32", f"fp32 {source}")
     if device.type == "cuda":
-        native = torch.cuda.is_available() and torch.cuda.is_bf16_supported()
-        what = "the GPU has bf16" if native else "the GPU lacks bf16"
+        # Not counting emulation: pre-Ampere GPUs "support" bf16 by running it slower than fp32.
+        native = torch.cuda.is_available() and torch.cuda.is_bf16_supported(
+            including_emulation=False
+        )
+        what = "the GPU has native bf16" if native else "the GPU lacks native bf16 (pre-Ampere)"
     else:
         features = features or probe_cpu()
         native = features.native_bf16

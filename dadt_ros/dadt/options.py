@@ -20,10 +20,11 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from dadt_ros.compute.device import device_problem
 from dadt_ros.compute.options import HELP as COMPUTE_HELP
 from dadt_ros.compute.precision import PRECISIONS
 
@@ -111,6 +112,8 @@ class Option:
     node: bool = False
     ros_unset: Any = None
     node_default: Any = _SAME
+    #: A check beyond type, choices and range (an open set of values such as ``cuda:N``).
+    check: Callable[[Any], str | None] | None = None
 
     def problem(self, value: Any) -> str | None:
         """Why ``value`` is not allowed, or None."""
@@ -127,6 +130,8 @@ class Option:
                 return f"{self.name} must be finite, got {value}"
             if value not in self.range:  # type: ignore[operator]  # numbers, checked above
                 return f"{self.name} must be in {self.range}, got {value}"
+        if self.check is not None:
+            return self.check(value)
         return None
 
     @property
@@ -392,6 +397,15 @@ OPTIONS: tuple[Option, ...] = (
         node=True,
     ),
     Option(
+        "device",
+        str,
+        "auto",
+        COMPUTE_HELP["device"],
+        cli="--device",
+        node=True,
+        check=device_problem,
+    ),
+    Option(
         "threads",
         int,
         0,
@@ -469,6 +483,7 @@ class FinetuneOptions:
     metric: str = _field("metric")
     camera_view: str = _field("camera_view")
     precision: str = _field("precision")
+    device: str = _field("device")
     threads: int = _field("threads")
     seed: int = _field("seed")
     augment: dict[str, Any] | None = _field("augment")

@@ -58,7 +58,10 @@ class FrozenTeacher(nn.Module):
 
 def teacher_engine_wanted(model: Detector, backend: str) -> bool:
     """ONNX Runtime for the teacher's BEV encoder: when asked, or by default (``auto``) where the
-    dense layers run in fp32 on a CPU (on native-bf16 CPUs PyTorch's bf16 is the fast path)."""
+    dense layers run in fp32 on a CPU (on native-bf16 CPUs PyTorch's bf16 is the fast path).
+    Never for a model on a GPU: the ONNX Runtime installed is its CPU build."""
+    if model.device.type != "cpu":
+        return False
     if backend == "torch" or not onnxruntime_available():
         return False
     if backend == "onnxruntime":

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from dadt_ros.beams import pseudo_low_beam
+from dadt_ros.compute.device import choose_device
 from dadt_ros.dadt.objective import DadtLoss, DadtWeights, bev_geometry
 from dadt_ros.dadt.options import (  # noqa: F401  (the enums are re-exported for callers)
     METHODS,
@@ -354,6 +355,13 @@ def finetune(
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     pretrained, meta = load_checkpoint(init) if not isinstance(init, tuple) else init
+    # Teacher and student on one device (the teacher's ONNX Runtime engine is CPU only).
+    device = choose_device(config.device)
+    log(f"device {device.summary()}")
+    if pretrained.device != device.torch_device:  # a caller's model is copied, not moved
+        pretrained = (copy.deepcopy(pretrained) if isinstance(init, tuple) else pretrained).to(
+            device.device
+        )
     # The pre-trained backbone, before the student moves (vanilla never asks it).
     teacher = frozen_teacher(pretrained) if config.method == "dadt" else None
     model, fresh_classes = student_model(pretrained, config)
@@ -424,6 +432,7 @@ def finetune(
         progress=progress,
         ema_decay=config.ema_decay,
         time_budget_s=config.time_budget_s,
+        device=device.device,
     )
 
     # The starting point, scored as the checkpoints will be: a finetune that never beats it

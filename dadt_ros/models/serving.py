@@ -4,7 +4,9 @@ model architecture, precision and thread count, and cached (``serving_plans.json
 
 Candidates: PyTorch eager in channels-last and in NCHW (in the detector's precision), and ONNX
 Runtime fp32 where it is installed. ONNX Runtime computes the same fp32 maps (max difference
-~1e-5), so the choice changes speed, not boxes.
+~1e-5), so the choice changes speed, not boxes. On a CUDA device the detector is served by
+PyTorch on the GPU, in the precision the GPU computes natively: the ONNX Runtime installed here
+is its CPU build, and copying every canvas to the host and back would throw the GPU away.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import numpy as np
 import torch
 
 from dadt_ros.compute.cpu import probe_cpu
+from dadt_ros.compute.device import current_device
 from dadt_ros.compute.onnx_dense import OnnxDense, onnxruntime_available
 from dadt_ros.compute.options import BACKENDS, current_options
 from dadt_ros.compute.precision import PrecisionChoice
@@ -38,7 +41,8 @@ _CACHE_NAME = "serving_plans.json"
 @dataclass(frozen=True)
 class ServingPlan:
     """How a detector is served. ``backend`` is ``torch`` or ``onnxruntime``; ``precision`` that
-    of the dense layers; ``timings_ms`` the measured dense-layer cost of each candidate."""
+    of the dense layers; ``timings_ms`` the measured dense-layer cost of each candidate;
+    ``device`` where the whole model runs (``cpu`` or ``cuda:N``)."""
 
     backend: str
     precision: str
@@ -46,6 +50,7 @@ class ServingPlan:
     threads: int
     reason: str
     timings_ms: dict[str, float] = field(default_factory=dict)
+    device: str = "cpu"
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -56,7 +61,8 @@ class ServingPlan:
             if self.backend != "torch"
             else (", channels-last" if self.channels_last else ", NCHW")
         )
-        return f"{self.backend} {self.precision}{layout}, {self.threads} threads: {self.reason}"
+        where = f" on {self.device}" if self.device != "cpu" else f", {self.threads} threads"
+        return f"{self.backend} {self.precision}{layout}{where}: {self.reason}"
 
 
 def check_backend(value: str) -> str:
@@ -72,7 +78,8 @@ def example_canvas(detector: Detector) -> torch.Tensor:
     detector.eval()  # in training mode batch norm would also move its running statistics
     try:
         with torch.no_grad():
-            shape = detector.bev_canvas(points_to_batch([np.zeros((1, 4), np.float32)])).shape
+            batch = points_to_batch([np.zeros((1, 4), np.float32)], detector.device)
+            shape = detector.bev_canvas(batch).shape
     finally:
         detector.train(was_training)
     generator = torch.Generator().manual_seed(0)
@@ -198,7 +205,24 @@ class _TorchDenseModule(torch.nn.Module):
         return self.dense_head(self.bev_encoder(canvas))
 
 
+def _decide_cuda(detector: Detector, backend: str, threads: int) -> ServingPlan:
+    """On a GPU: PyTorch, in the precision the GPU computes natively (nothing to measure)."""
+    if backend == "onnxruntime":
+        raise ValueError(
+            f"backend onnxruntime runs on the CPU only, but the device is {detector.device}: use "
+            "backend auto or torch on a GPU, or device cpu"
+        )
+    why = "requested" if backend == "torch" else "auto"
+    reason = f"{why}: PyTorch on the GPU (ONNX Runtime here is CPU only)"
+    precision = detector.precision.precision
+    return ServingPlan(
+        "torch", precision, detector.channels_last, threads, reason, device=str(detector.device)
+    )
+
+
 def _decide(detector: Detector, backend: str, threads: int, cache: Path | None) -> ServingPlan:
+    if detector.device.type == "cuda":
+        return _decide_cuda(detector, backend, threads)
     precision = detector.precision.precision
     if backend == "torch" or (backend == "auto" and not onnxruntime_available()):
         why = "requested" if backend == "torch" else "onnxruntime not installed"
@@ -234,12 +258,18 @@ def prepare_for_inference(
     backend: str | None = None,
     threads: int | None = None,
     cache: Path | None = None,
+    device: torch.device | str | None = None,
 ) -> ServingPlan:
-    """Choose and attach the fastest dense engine for serving ``detector`` (in eval mode) with
-    ``threads`` intra-op threads (default: torch's current count). ``backend`` defaults to the
-    process's compute options (``--backend``). Returns the plan; ``summary()`` is what to log."""
+    """Move ``detector`` to ``device`` and choose and attach the fastest dense engine for serving
+    it (in eval mode) with ``threads`` intra-op threads (default: torch's current count).
+    ``backend`` and ``device`` default to the process's compute options (``--backend``,
+    ``--device`` as resolved by :func:`~dadt_ros.compute.device.current_device`). Returns the
+    plan; ``summary()`` is what to log."""
     backend = check_backend(backend or current_options().backend)
     threads = threads or torch.get_num_threads()
+    target = torch.device(device if device is not None else current_device().device)
+    if detector.device != target:
+        detector.to(target)  # re-chooses the precision for the device (Detector._apply)
     detector.eval()
     plan = _decide(detector, backend, threads, cache)
     detector.serving_plan = plan
@@ -255,15 +285,18 @@ def prepare_for_inference(
 
 
 def load_for_serving(
-    path: str | Path | None = None, backend: str | None = None
+    path: str | Path | None = None,
+    backend: str | None = None,
+    device: torch.device | str | None = None,
 ) -> tuple[Detector, Any, ServingPlan]:
     """``(detector, CheckpointMeta, plan)``: a checkpoint (the shipped one when None) ready to
-    serve on this machine."""
+    serve on this machine, on ``device`` (default: the process's, see
+    :func:`prepare_for_inference`)."""
     from dadt_ros.models.checkpoint import load_checkpoint
     from dadt_ros.models.pretrained import default_checkpoint_path
 
     detector, meta = load_checkpoint(default_checkpoint_path() if path is None else path)
-    return detector, meta, prepare_for_inference(detector, backend)
+    return detector, meta, prepare_for_inference(detector, backend, device=device)
 
 
 def serving_summary(model: Any) -> str:

@@ -1,4 +1,4 @@
-"""torch.distributed set-up for ``torchrun`` launches: gloo on CPU, nccl when CUDA is there.
+"""torch.distributed set-up for ``torchrun`` launches: gloo on CPU, nccl on CUDA.
 
 ``torchrun`` exports RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR and MASTER_PORT; without them
 (a plain ``dadt train``) everything runs as a single process.
@@ -29,13 +29,34 @@ class DistInfo:
         return self.world_size > 1
 
 
-def init_distributed(backend: str | None = None, prefer_cuda: bool = True) -> DistInfo:
-    """Join the process group described by the environment (no-op for a single process)."""
+def rank_device(device: torch.device | str, world_size: int, local_rank: int) -> torch.device:
+    """The device of one process: ``device`` (resolved by ``--device``) for a single process.
+    On CUDA with several processes each rank takes ``cuda:LOCAL_RANK``; a GPU index other than
+    0 is refused there rather than shared by every rank."""
+    device = torch.device(device)
+    if device.type != "cuda" or world_size == 1:
+        return device
+    if device.index not in (None, 0):
+        raise ValueError(
+            f"device {device} with {world_size} processes: give device cuda (or auto); each rank "
+            "takes cuda:LOCAL_RANK"
+        )
+    if local_rank >= torch.cuda.device_count():
+        raise ValueError(
+            f"rank {local_rank} would take cuda:{local_rank}, but this machine has "
+            f"{torch.cuda.device_count()} GPU(s): start at most that many processes per node"
+        )
+    return torch.device("cuda", local_rank)
+
+
+def init_distributed(backend: str | None = None, device: torch.device | str = "cpu") -> DistInfo:
+    """Join the process group described by the environment (no-op for a single process), on
+    ``device`` (:func:`rank_device`: a GPU per rank under torchrun)."""
     world_size = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-    use_cuda = prefer_cuda and torch.cuda.is_available()
-    device = torch.device("cuda", local_rank) if use_cuda else torch.device("cpu")
+    device = rank_device(device, world_size, local_rank)
+    use_cuda = device.type == "cuda"
     if use_cuda:
         torch.cuda.set_device(device)
     if world_size > 1 and not dist.is_initialized():

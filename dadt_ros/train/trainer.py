@@ -19,6 +19,7 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, DistributedSampler
 
+from dadt_ros.compute.device import current_device
 from dadt_ros.models.checkpoint import save_checkpoint
 from dadt_ros.models.detector import Detector, unwrap
 from dadt_ros.train.dataset import DetectionDataset, batch_to, collate
@@ -121,6 +122,9 @@ class Trainer:
     Extension points: pass ``loss`` (a :class:`LossStrategy`) or override :meth:`compute_loss`;
     override :meth:`trainable_parameters` / :meth:`build_optimizer` for other parameter groups;
     :meth:`on_epoch_end` runs after each epoch's checkpoint.
+
+    The device is ``device`` when given, else ``dist_info``'s (a torchrun rank's), else the
+    process's (:func:`~dadt_ros.compute.device.current_device`, set by ``--device``).
     """
 
     def __init__(
@@ -136,12 +140,15 @@ class Trainer:
         dist_info: DistInfo | None = None,
         data_summary: dict[str, Any] | None = None,
         progress: bool = True,
+        device: torch.device | str | None = None,
     ) -> None:
         if len(dataset) == 0:
             raise ValueError("the training set is empty")
         self.config = config
         self.dist = dist_info or DistInfo()
-        self.device = self.dist.device
+        if device is None:
+            device = self.dist.device if dist_info is not None else current_device().device
+        self.device = torch.device(device)
         self.out_dir = Path(out_dir)
         self.full_config = full_config
         self.sensor = sensor

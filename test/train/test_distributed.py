@@ -20,7 +20,7 @@ WORKER = textwrap.dedent(
 
     out = sys.argv[1]
     torch.set_num_threads(1)
-    info = init_distributed(prefer_cuda=False)
+    info = init_distributed(device="cpu")
     torch.manual_seed(100 + info.rank)  # different inits: DDP must broadcast rank 0's
     config = tiny_model_config("pillars")
     model = build_detector(config)
