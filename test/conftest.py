@@ -25,6 +25,20 @@ os.environ.setdefault("ROS_DOMAIN_ID", "0")
 _domain_ids = itertools.count(10 + (os.getpid() % 50) * 4)
 
 
+@pytest.fixture(autouse=True)
+def _compute_choices_restored():
+    """``dadt`` commands run in-process set the device and precision for the whole process: put
+    them back, so that one test's ``--device``/``--precision`` never moves the next test's
+    models (on a GPU machine ``auto`` would otherwise leave every later test on the GPU)."""
+    from dadt_ros.compute import device, options, precision
+
+    saved = (options.current_options(), device.current_device(), precision.precision_override())
+    yield
+    options.set_current_options(saved[0])
+    device.set_current_device(saved[1])
+    precision.set_precision_override(saved[2])
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """``../shared/data``; tests that need it skip with a clear message when it is absent."""
