@@ -1,6 +1,7 @@
 """Cost of one finetuning step, vanilla vs DADT, and what the teacher and each loss add.
 
     .venv/bin/python benchmarks/dadt_step.py [--threads 2] [--steps 5] [--batch-size 4]
+                                             [--device auto|cpu|cuda[:N]]
 
 Uses the shipped model and simulated HDL-64E frames (4 simulated on the fly). Prints the median
 seconds per step (forward, backward, AdamW) of: vanilla (L_det), DADT without L_c, DADT without
@@ -20,6 +21,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from dadt_ros.compute.device import choose_device  # noqa: E402
+from dadt_ros.compute.options import device_argument  # noqa: E402
 from dadt_ros.compute.precision import set_precision_override  # noqa: E402
 from dadt_ros.dadt.losses import context_similarity_loss, pool_object_features  # noqa: E402
 from dadt_ros.dadt.objective import (  # noqa: E402
@@ -34,14 +37,19 @@ from dadt_ros.models.checkpoint import load_checkpoint  # noqa: E402
 from dadt_ros.models.pretrained import default_checkpoint_path  # noqa: E402
 from dadt_ros.sim import simulate  # noqa: E402
 from dadt_ros.train import DetectionDataset, DetectionLoss, collate  # noqa: E402
+from dadt_ros.train.dataset import batch_to  # noqa: E402
+
+_SYNC = [lambda: None]  # torch.cuda.synchronize on a GPU: its kernels run asynchronously
 
 
 def timed(fn, steps: int) -> float:
     fn()  # warm-up
+    _SYNC[0]()
     times = []
     for _ in range(steps):
         start = time.perf_counter()
         fn()
+        _SYNC[0]()
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 
@@ -66,10 +74,15 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=5)
     parser.add_argument("--batch-size", type=int, default=4)
     parser.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    parser.add_argument("--device", type=device_argument, default="auto")
     args = parser.parse_args()
     set_precision_override(args.precision)
     torch.set_num_threads(args.threads)
-    model, _ = load_checkpoint(default_checkpoint_path())
+    device = choose_device(args.device)
+    if device.cuda:
+        _SYNC[0] = torch.cuda.synchronize
+    print(f"device {device.summary()}")
+    model, _ = load_checkpoint(default_checkpoint_path(), map_location=device.device)
     frames = list(simulate("hdl64", args.batch_size, seed=3, frames_per_scene=1))
     masked = [with_teacher_mask(f, np.ones(len(f.points), dtype=bool)) for f in frames]
     dataset = DetectionDataset(
@@ -78,7 +91,7 @@ def main() -> int:
         class_names=model.class_names,
         augment=None,
     )
-    batch = collate([dataset[i] for i in range(len(dataset))])
+    batch = batch_to(collate([dataset[i] for i in range(len(dataset))]), device.device)
     objects = sum(len(b) for b in _gt_lists(batch)[0])
     print(
         f"batch {args.batch_size} simulated HDL-64E frames, {len(batch['points'])} points, "

@@ -30,7 +30,9 @@ def probe(gpus=("NVIDIA RTX A2000", "NVIDIA RTX A2000"), spconv_cuda=True, torch
         cuda_available=bool(gpus),
         gpus=tuple(gpus),
         spconv_cuda=spconv_cuda,
-        spconv_note="spconv-cu126 2.3.8, CUDA build" if spconv_cuda else "spconv 2.3.8, CPU-only build",
+        spconv_note="spconv-cu126 2.3.8, CUDA build"
+        if spconv_cuda
+        else "spconv 2.3.8, CPU-only build",
     )
 
 
