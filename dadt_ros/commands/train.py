@@ -49,6 +49,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def handler(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
+    from dadt_ros.compute.device import current_device
     from dadt_ros.data.kitti import KittiDataset
     from dadt_ros.models import build_detector, load_config
     from dadt_ros.train import (
@@ -58,7 +59,6 @@ def handler(args: argparse.Namespace) -> int:
         Trainer,
         seed_everything,
     )
-    from dadt_ros.compute.device import current_device
     from dadt_ros.train.distributed import cleanup_distributed, init_distributed
 
     if not args.data.is_dir():
