@@ -45,8 +45,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _apply_compute(args: argparse.Namespace) -> None:
-    """Commands that take ``--precision``/``--threads`` get them applied before they run: a
-    command alone on the machine uses every core it may run on."""
+    """Commands that take ``--device``/``--precision``/``--threads`` get them applied before
+    they run (an unavailable ``--device cuda`` is one error line here): a command alone on the
+    machine uses every core it may run on."""
     from dadt_ros.compute.options import apply_compute_options, options_from_args
 
     options = options_from_args(args)

@@ -355,13 +355,10 @@ def finetune(
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     pretrained, meta = load_checkpoint(init) if not isinstance(init, tuple) else init
-    # Teacher and student on one device (the teacher's ONNX Runtime engine is CPU only).
-    device = choose_device(config.device)
+    device = choose_device(config.device)  # teacher and student run there
     log(f"device {device.summary()}")
-    if pretrained.device != device.torch_device:  # a caller's model is copied, not moved
-        pretrained = (copy.deepcopy(pretrained) if isinstance(init, tuple) else pretrained).to(
-            device.device
-        )
+    if pretrained.device != device.torch_device:  # a copy: a caller's model stays where it is
+        pretrained = copy.deepcopy(pretrained).to(device.device)
     # The pre-trained backbone, before the student moves (vanilla never asks it).
     teacher = frozen_teacher(pretrained) if config.method == "dadt" else None
     model, fresh_classes = student_model(pretrained, config)
