@@ -61,9 +61,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--remap",
         type=remap_rule,
-        action="append",
+        nargs="+",
+        action="extend",
         metavar="FROM:=TO",
-        help="publish bag topic FROM on TO (repeatable)",
+        help="publish bag topic FROM on TO; several rules after one --remap, as ros2 bag play "
+        "takes them (a repeated --remap adds its rules)",
     )
     parser.add_argument(
         "--start-offset",
