@@ -22,7 +22,8 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
-  <exec_depend>tf2_ros</exec_depend>
+  <!-- The tf2_ros Python module comes from tf2_ros_py (tf2_ros is the C++ library). -->
+  <exec_depend>tf2_ros_py</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>vision_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
@@ -33,7 +34,8 @@
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>rviz2</exec_depend>
 
-  <!-- System Python packages (rosdep keys). -->
+  <!-- System Python packages: rosdep keys that rosdistro defines (rosdep/python.yaml; the names
+       are kept in test/rosdistro_keys.yaml and checked by test/test_package_xml.py). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-sklearn</exec_depend>
@@ -41,14 +43,14 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-shapely</exec_depend>
-  <exec_depend>python3-apsw</exec_depend>
-  <!-- From PyPI, pinned in requirements.txt: rosdep's "-pip" keys install them with pip. -->
-  <exec_depend>python3-pytorch-pip</exec_depend>
-  <exec_depend>python3-spconv-pip</exec_depend>
+  <!-- From PyPI through rosdep's "-pip" keys (rosbags brings apsw, which it requires). -->
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-umap-learn-pip</exec_depend>
-  <exec_depend>python3-onnx-pip</exec_depend>
   <exec_depend>python3-onnxruntime-pip</exec_depend>
+  <!-- Not rosdep keys: install with `pip install -r requirements.txt` (pinned there).
+       pip-requirements: torch spconv umap-learn onnx
+       rosdistro defines no key for spconv, umap-learn or onnx; its python3-torch is Ubuntu's
+       torch, not the version spconv's wheels are built against, and python3-pytorch-pip is an
+       end-of-life alias that installs an unpinned torch. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
