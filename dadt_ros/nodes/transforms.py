@@ -30,7 +30,6 @@ import numpy as np
 
 from dadt_ros.boxes import wrap_angle
 
-
 LOOKUP_TIMEOUT_S = 0.05  # how long a lookup at a stamp waits for TF to catch up
 
 
