@@ -1,11 +1,15 @@
 """Detections as a ``visualization_msgs/MarkerArray``: box edges, heading arrow, class + score.
 
-Every array starts with a DELETEALL marker so boxes of the previous frame never linger.
+Every array starts with a DELETEALL marker so boxes of the previous frame never linger, and every
+marker has a lifetime of a few frame periods, so the last boxes leave RViz once the node stops.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
@@ -26,6 +30,25 @@ _EDGES = np.array(
 )
 
 
+#: Markers outlive this many frame periods (a frame or two may be skipped under load).
+LIFETIME_FRAMES = 3
+DEFAULT_FRAME_PERIOD_S = 0.1  # a 10 Hz LiDAR, until the input rate is measured
+LIFETIME_RANGE_S = (0.2, 5.0)
+
+
+def marker_lifetime_s(rate_hz: float | None) -> float:
+    """:data:`LIFETIME_FRAMES` periods of the measured input rate (10 Hz until measured),
+    within :data:`LIFETIME_RANGE_S`."""
+    period = 1.0 / rate_hz if rate_hz else DEFAULT_FRAME_PERIOD_S
+    low, high = LIFETIME_RANGE_S
+    return min(max(LIFETIME_FRAMES * period, low), high)
+
+
+def _duration(seconds: float) -> Duration:
+    whole = int(seconds)
+    return Duration(sec=whole, nanosec=int(round((seconds - whole) * 1e9)))
+
+
 def _colour(name: str, alpha: float = 1.0) -> ColorRGBA:
     r, g, b = CLASS_COLOURS.get(name, (0.7, 0.7, 0.7))
     return ColorRGBA(r=r, g=g, b=b, a=alpha)
@@ -35,9 +58,16 @@ def _point(xyz: np.ndarray) -> Point:
     return Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
 
 
-def detections_to_markers(detections: Detections, header, namespace: str = "dadt") -> MarkerArray:
-    """One LINE_LIST, ARROW and TEXT_VIEW_FACING marker per detection, after a DELETEALL."""
+def detections_to_markers(
+    detections: Detections,
+    header: Any,
+    namespace: str = "dadt",
+    lifetime_s: float = LIFETIME_FRAMES * DEFAULT_FRAME_PERIOD_S,
+) -> MarkerArray:
+    """One LINE_LIST, ARROW and TEXT_VIEW_FACING marker per detection, after a DELETEALL; each
+    lives ``lifetime_s`` unless the next array replaces it first."""
     out = MarkerArray()
+    lifetime = _duration(lifetime_s)
     clear = Marker(header=header, ns=namespace, action=Marker.DELETEALL)
     out.markers.append(clear)
     if len(detections) == 0:
@@ -49,6 +79,7 @@ def detections_to_markers(detections: Detections, header, namespace: str = "dadt
         colour = _colour(str(name))
         edges = Marker(header=header, ns=namespace, id=3 * i, type=Marker.LINE_LIST)
         edges.action = Marker.ADD
+        edges.lifetime = lifetime
         edges.pose.orientation.w = 1.0
         edges.scale.x = 0.06
         edges.color = colour
@@ -57,6 +88,7 @@ def detections_to_markers(detections: Detections, header, namespace: str = "dadt
 
         arrow = Marker(header=header, ns=namespace, id=3 * i + 1, type=Marker.ARROW)
         arrow.action = Marker.ADD
+        arrow.lifetime = lifetime
         arrow.pose.orientation.w = 1.0
         arrow.scale.x, arrow.scale.y, arrow.scale.z = 0.08, 0.2, 0.2
         arrow.color = colour
@@ -66,6 +98,7 @@ def detections_to_markers(detections: Detections, header, namespace: str = "dadt
 
         text = Marker(header=header, ns=namespace, id=3 * i + 2, type=Marker.TEXT_VIEW_FACING)
         text.action = Marker.ADD
+        text.lifetime = lifetime
         text.pose.position = _point(box[:3] + np.array([0.0, 0.0, box[5] / 2 + 0.4]))
         text.pose.orientation.w = 1.0
         text.scale.z = 0.5

@@ -11,6 +11,7 @@ import array
 import importlib
 from typing import Any
 
+import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
@@ -97,9 +98,22 @@ def msg_to_cloud(msg: Any) -> PointCloud2Data:
     )
 
 
+#: Pose covariance "unknown": element 0 is -1 (the ROS convention sensor_msgs documents for
+#: an estimate that has none); the detector gives no uncertainty, and all zeros would claim an
+#: exact pose.
+UNKNOWN_COVARIANCE = np.array([-1.0] + [0.0] * 35)
+
+
+def detection_id(stamp_ns: int, index: int) -> str:
+    """``Detection3D.id`` of the ``index``-th detection of the frame at ``stamp_ns``: unique per
+    frame and detection (no tracker: the same object in two frames gets two ids)."""
+    return f"{stamp_ns}/{index}"
+
+
 def detections_to_ros(detections: Detections, *, stamp_ns: int, frame_id: str) -> Detection3DArray:
-    """A vision_msgs/Detection3DArray of ``detections`` (box mapping of ros_types)."""
-    return detections_to_msg(
+    """A vision_msgs/Detection3DArray of ``detections`` (box mapping of ros_types), each with
+    its :func:`detection_id` and an unknown pose covariance."""
+    msg = detections_to_msg(
         detections.boxes,
         detections.names,
         detections.scores,
@@ -107,6 +121,11 @@ def detections_to_ros(detections: Detections, *, stamp_ns: int, frame_id: str) -
         frame_id=frame_id,
         msg_class=msg_class,
     )
+    for index, detection in enumerate(msg.detections):
+        detection.id = detection_id(stamp_ns, index)
+        for result in detection.results:
+            result.pose.covariance = UNKNOWN_COVARIANCE
+    return msg
 
 
 def ros_to_detections(msg: Any) -> Detections:

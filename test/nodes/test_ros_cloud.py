@@ -89,6 +89,21 @@ def test_detections_round_trip():
     assert list(back.names) == list(dets.names)
 
 
+def test_detections_carry_a_per_frame_id_and_an_unknown_covariance():
+    msg = detections_to_ros(make_detections(), stamp_ns=2_000_000_001, frame_id="velodyne")
+    ids = [d.id for d in msg.detections]
+    assert ids == ["2000000001/0", "2000000001/1"]  # unique within and across frames
+    again = detections_to_ros(make_detections(), stamp_ns=2_100_000_001, frame_id="velodyne")
+    assert not set(ids) & {d.id for d in again.detections}
+    for detection in msg.detections:
+        covariance = np.asarray(detection.results[0].pose.covariance)
+        assert covariance.shape == (36,) and covariance[0] == -1.0  # "unknown", not "exact"
+        assert not covariance[1:].any()
+    decoded = deserialize_message(serialize_message(msg), Detection3DArray)
+    assert decoded.detections[0].id == "2000000001/0"
+    assert decoded.detections[0].results[0].pose.covariance[0] == -1.0
+
+
 def test_empty_detections():
     msg = detections_to_ros(Detections(), stamp_ns=0, frame_id="velodyne")
     assert len(msg.detections) == 0 and len(ros_to_detections(msg)) == 0
