@@ -4,7 +4,9 @@ its trainer, and the result is how the run ended (accepted, rejected, diverged, 
 interrupted) with its metrics.
 
 One goal at a time: a goal that arrives while a run is going (started by a goal, by
-``train_every_n`` or by the ``~/adapt`` Trigger) is rejected, as the Trigger refuses it.
+``train_every_n`` or by the ``~/adapt`` Trigger) is rejected, as the Trigger refuses it. So is
+a goal the node refuses for its own reason (``refusal``: while the lifecycle node is inactive);
+the action protocol carries no reason with a rejection, so the reason is logged.
 """
 
 from __future__ import annotations
@@ -73,9 +75,11 @@ class AdaptActionServer:
         status: Callable[[], dict[str, Any]],
         cancel: Callable[[str], bool],
         running: Callable[[], bool],
+        refusal: Callable[[], str | None] = lambda: None,
         steps: int,
     ) -> None:
         self._start, self._status, self._cancel, self._running = start, status, cancel, running
+        self._refusal = refusal
         self._steps = steps
         self._outcomes: OrderedDict[str, RunOutcome] = OrderedDict()
         self._changed = threading.Condition()
@@ -107,6 +111,10 @@ class AdaptActionServer:
         self.server.destroy()
 
     def _on_goal(self, _goal: Any) -> GoalResponse:
+        refusal = self._refusal()
+        if refusal is not None:
+            self._logger.warning(f"Adapt goal rejected: {refusal}")
+            return GoalResponse.REJECT
         if self._running():
             self._logger.warning("Adapt goal rejected: a run is going")
             return GoalResponse.REJECT

@@ -22,8 +22,6 @@ import hashlib
 import json
 import sys
 import threading
-import time
-from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -31,7 +29,6 @@ from typing import Any
 import numpy as np
 from dadt_interfaces.msg import ModelUpdate
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
@@ -42,24 +39,30 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection3DArray
 
-from dadt_ros.compute.threads import WORKER_NICE
-from dadt_ros.dadt.options import node_parameters
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.ros_types import msg_to_boxes
 from dadt_ros.nodes.adapt_action import AdaptActionServer
-from dadt_ros.nodes.diagnostics import DIAGNOSTICS_TOPIC, adaptation_findings, diagnostic_array
-from dadt_ros.nodes.lifecycle import (
-    ManagedNode,
-    check_choices,
-    declare_autostart,
-    parameter_descriptor,
-    run_managed,
+from dadt_ros.nodes.adaptation_parameters import PARAMETERS
+from dadt_ros.nodes.diagnostics import (
+    DIAGNOSTICS_TOPIC,
+    adaptation_findings,
+    adaptation_message,
+    adaptation_values,
+    diagnostic_array,
 )
-from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
+from dadt_ros.nodes.inputs import (
+    SHARED_CHOICES,
+    CloudRejected,
+    Rejections,
+    checkpoint_path,
+    declare_parameters,
+    decode_cloud,
+)
+from dadt_ros.nodes.lifecycle import ManagedNode, check_choices, run_managed
+from dadt_ros.nodes.qos import cloud_qos, detections_qos, model_update_qos
 from dadt_ros.nodes.ros_cloud import stamp_to_ns
 from dadt_ros.nodes.transforms import TfListener, TransformError, transform_boxes
 from dadt_ros.paths import cache_dir
-from dadt_ros.pointcloud import PointCloudError, cloud_to_xyzi
 from dadt_ros.runtime.adaptation import (
     AdaptationBuffer,
     AdaptationConfig,
@@ -69,7 +72,6 @@ from dadt_ros.runtime.adaptation import (
     label_problem,
     with_ring_column,
 )
-from dadt_ros.runtime.intensity import INTENSITY_MODES, normalise_intensity
 from dadt_ros.runtime.stamp_matcher import StampMatcher
 
 NODE_NAME = "dadt_adaptation"
@@ -78,110 +80,7 @@ POINTS_TOPIC = "points"
 LABELS_TOPIC = "labels"
 UPDATE_TOPIC = "model_update"
 STATUS_PERIOD_S = 1.0
-WARNING_PERIOD_S = 5.0  # at most one warning per rejection reason this often
-
-
-#: name -> (default, descriptor); all read-only (a run's settings are fixed when it starts).
-PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
-    "qos": (
-        "sensor_data",
-        parameter_descriptor("QoS of the cloud subscription", choices=CLOUD_QOS_NAMES),
-    ),
-    "stamp_tolerance_ms": (
-        1.0,
-        parameter_descriptor(
-            "Largest cloud/label stamp difference that pairs", float_range=(0.0, 1e3)
-        ),
-    ),
-    "match_timeout_s": (
-        2.0,
-        parameter_descriptor(
-            "Unpaired clouds/labels older than this are dropped", float_range=(0.01, 600.0)
-        ),
-    ),
-    "frame_id": (
-        "",
-        parameter_descriptor(
-            "Frame labels must be in ('' = any); labels in another frame than their cloud's are "
-            "moved into the cloud's with TF"
-        ),
-    ),
-    "ground_frame": (
-        "",
-        parameter_descriptor(
-            "TF frame whose z = 0 is the road (base_footprint): set, a run whose "
-            "target_mount_height is 0 takes the clouds' frame's height in it from TF"
-        ),
-    ),
-    "intensity_mode": (
-        "unit",
-        parameter_descriptor("Intensity scaling, as the inference node's", choices=INTENSITY_MODES),
-    ),
-    "max_points": (
-        2_000_000,
-        parameter_descriptor("Clouds with more points are rejected", int_range=(1, 100_000_000)),
-    ),
-    "buffer_dir": (
-        "",
-        parameter_descriptor("Persisted frame buffer; '' = <cache>/adaptation/buffer"),
-    ),
-    "buffer_capacity": (
-        500,
-        parameter_descriptor("Frames kept (oldest evicted)", int_range=(2, 1_000_000)),
-    ),
-    "train_every_n": (
-        50,
-        parameter_descriptor(
-            "Start a run after this many new frames; 0 = only on ~/adapt", int_range=(0, 1_000_000)
-        ),
-    ),
-    "min_frames": (
-        5,
-        parameter_descriptor("Frames a run needs at least", int_range=(2, 1_000_000)),
-    ),
-    "checkpoint": ("", parameter_descriptor("Initial (base) model; '' = the shipped checkpoint")),
-    "tolerance_ap": (
-        1.0,
-        parameter_descriptor(
-            "Publish unless validation AP is worse than the current model's by more",
-            float_range=(0.0, 100.0),
-        ),
-    ),
-    "max_grad_norm": (
-        1e6,
-        parameter_descriptor(
-            "A logged gradient norm above this stops the run; 0 = off", float_range=(0.0, 1e12)
-        ),
-    ),
-    "worker_threads": (
-        0,
-        parameter_descriptor(
-            "Compute threads of the trainer (0: the cores an inference node beside it leaves, at "
-            "least 1)",
-            int_range=(0, 256),
-        ),
-    ),
-    "worker_nice": (
-        WORKER_NICE,
-        parameter_descriptor(
-            "Niceness added to the trainer process, so inference keeps shared cores",
-            int_range=(0, 19),
-        ),
-    ),
-    # The finetuning options (method, head, steps, ...): dadt_ros.dadt.options declares them.
-    **{
-        name: (
-            parameter.default,
-            parameter_descriptor(
-                parameter.description,
-                float_range=parameter.float_range,
-                int_range=parameter.int_range,
-                choices=parameter.choices,
-            ),
-        )
-        for name, parameter in node_parameters().items()
-    },
-}
+INACTIVE_REASON = "the node is not active"  # why ~/adapt and Adapt goals are refused then
 
 
 class AdaptationConfigError(ValueError):
@@ -219,19 +118,14 @@ class AdaptationNode(ManagedNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        for name, (default, descriptor) in PARAMETERS.items():
-            self.declare_parameter(name, default, descriptor)
-        declare_autostart(self)
-        self.config = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.config = declare_parameters(self, PARAMETERS)
         self.manager: AdaptationManager | None = None
         self._lock = threading.Lock()
-        self.rejected_labels: Counter[str] = Counter()
-        self.rejected_clouds: Counter[str] = Counter()
-        self.rejected_frames: Counter[str] = Counter()  # matched, but could not be persisted
+        # Kinds: cloud, labels, frame (matched, but could not be persisted).
+        self.rejections = Rejections(self.get_logger())
         self.duplicates = 0
         self.acknowledged = 0
         self.updates_published = 0
-        self._warned_at: dict[str, float] = {}
         self._closing = False
         self._configured_services: list[Any] = []
         self.update_pub: Any = None
@@ -252,24 +146,17 @@ class AdaptationNode(ManagedNode):
             raise AdaptationError("the node is not configured")
         return self.manager
 
-    def _checkpoint_path(self) -> Path:
-        from dadt_ros.models.pretrained import default_checkpoint_path
-
-        named = str(self.config["checkpoint"])
-        return Path(named).expanduser() if named else default_checkpoint_path()
-
     # --------------------------------------------------------------------- lifecycle
 
     def _configure(self) -> None:
-        choices = {"qos": CLOUD_QOS_NAMES, "intensity_mode": INTENSITY_MODES}
-        check_choices(self.config, choices, AdaptationConfigError)
+        check_choices(self.config, SHARED_CHOICES, AdaptationConfigError)
         settings = AdaptationConfig.from_parameters(self.config)
         buffer_dir = Path(self.config["buffer_dir"] or cache_dir() / "adaptation" / "buffer")
         self.buffer = AdaptationBuffer(buffer_dir.expanduser(), self.config["buffer_capacity"])
         self._buffered_stamps = set(self.buffer.stamps())
         self._closing = False
         self.manager = AdaptationManager(
-            self.buffer, self._checkpoint_path(), settings, on_finished=self._on_run_finished
+            self.buffer, checkpoint_path(self.config), settings, on_finished=self._on_run_finished
         )
         self.matcher = StampMatcher(
             tolerance_ns=int(self.config["stamp_tolerance_ms"] * 1e6),
@@ -287,6 +174,7 @@ class AdaptationNode(ManagedNode):
             status=manager.status,
             cancel=manager.cancel,
             running=lambda: manager.running,
+            refusal=self._refusal,
             steps=settings.steps,
         )
         for note in self.manager.notes:
@@ -352,34 +240,17 @@ class AdaptationNode(ManagedNode):
 
     # --------------------------------------------------------------------- frames
 
-    def _reject(self, counter: Counter[str], what: str, reason: str, detail: str) -> None:
-        with self._lock:
-            counter[reason] += 1
-            total = counter[reason]
-        self._warn_throttled(
-            f"{what}/{reason}", f"rejected {what} ({reason}, {total} so far): {detail}"
-        )
-
-    def _warn_throttled(self, key: str, message: str) -> None:
-        now = time.monotonic()
-        if now - self._warned_at.get(key, -WARNING_PERIOD_S) >= WARNING_PERIOD_S:
-            self._warned_at[key] = now
-            self.get_logger().warning(message)
+    def _reject(self, kind: str, reason: str, detail: str) -> None:
+        self.rejections.add(kind, reason, detail)
 
     def _on_cloud(self, msg: PointCloud2) -> None:
-        num_points = int(msg.height) * int(msg.width)
-        if num_points > self.config["max_points"]:
-            self._reject(self.rejected_clouds, "cloud", "too_many_points", f"{num_points} points")
-            return
         try:
-            points, info = cloud_to_xyzi(msg)
-        except PointCloudError as exc:
-            self._reject(self.rejected_clouds, "cloud", "malformed", str(exc))
+            points, info = decode_cloud(
+                msg, self.config["max_points"], self.config["intensity_mode"]
+            )
+        except CloudRejected as exc:
+            self._reject("cloud", exc.reason, exc.detail)
             return
-        if len(points) == 0:
-            self._reject(self.rejected_clouds, "cloud", "empty", "no finite points")
-            return
-        normalise_intensity(points, self.config["intensity_mode"])
         stamp = stamp_to_ns(msg.header.stamp)
         pair = self.matcher.add_cloud(stamp, _Cloud(msg.header.frame_id, points, info.ring))
         if pair is not None:
@@ -395,7 +266,7 @@ class AdaptationNode(ManagedNode):
             problem = "unknown_frame"
         if problem is not None:
             stamp = stamp_to_ns(msg.header.stamp)
-            self._reject(self.rejected_labels, "labels", problem, f"stamp {stamp}")
+            self._reject("labels", problem, f"stamp {stamp}")
             return
         stamp = stamp_to_ns(msg.header.stamp)
         pair = self.matcher.add_labels(stamp, _Labels(frame_id, boxes, names))
@@ -406,17 +277,17 @@ class AdaptationNode(ManagedNode):
         expected = self.config["frame_id"]
         if expected and labels.frame_id != expected:
             detail = f"labels in {labels.frame_id!r}, expected {expected!r} (stamp {stamp})"
-            self._reject(self.rejected_labels, "labels", "unknown_frame", detail)
+            self._reject("labels", "unknown_frame", detail)
             return
         boxes = labels.boxes
         if labels.frame_id != cloud.frame_id:
             try:  # the buffer holds boxes in their cloud's frame: training never sees TF
                 if self.tf is None:
                     raise TransformError("no TF listener: the node is not configured")
-                matrix = self.tf.lookup(cloud.frame_id, labels.frame_id)
+                matrix = self.tf.lookup(cloud.frame_id, labels.frame_id, stamp)
             except TransformError as exc:
                 detail = f"labels in {labels.frame_id!r}, cloud in {cloud.frame_id!r}: {exc}"
-                self._reject(self.rejected_labels, "labels", "no_transform", detail)
+                self._reject("labels", "no_transform", detail)
                 return
             boxes = transform_boxes(boxes, matrix).astype(labels.boxes.dtype)
         if stamp in self._buffered_stamps:  # a looping replay sends the same frames again
@@ -435,7 +306,7 @@ class AdaptationNode(ManagedNode):
             seq = self.buffer.add(with_ring_column(frame))
         except OSError as exc:  # e.g. ENOSPC: not acknowledged, the buffer is left as it was
             reason = "disk_full" if exc.errno == errno.ENOSPC else "write_failed"
-            self._reject(self.rejected_frames, "frame", reason, f"stamp {stamp}: {exc}")
+            self._reject("frame", reason, f"stamp {stamp}: {exc}")
             return
         self._cloud_frame = cloud.frame_id
         self._buffered_stamps.add(stamp)
@@ -451,7 +322,7 @@ class AdaptationNode(ManagedNode):
             try:
                 self._start("every_n")
             except AdaptationError as exc:  # e.g. no frame held out yet: retried next frame
-                self._warn_throttled("start", f"no run started: {exc}")
+                self.rejections.warn("start", f"no run started: {exc}")
 
     # --------------------------------------------------------------------- runs
 
@@ -466,15 +337,23 @@ class AdaptationNode(ManagedNode):
                 raise TransformError("no TF listener: the node is not configured")
             height = float(self.tf.lookup(ground, self._cloud_frame)[2, 3])
         except TransformError as exc:
-            self._warn_throttled("tf", f"mount height estimated from the clouds, not TF: {exc}")
+            self.rejections.warn("tf", f"mount height estimated from the clouds, not TF: {exc}")
             return
         manager.config = dataclasses.replace(manager.config, target_mount_height=height)
         self.get_logger().info(
             f"target_mount_height {height:.3f} m from TF ({ground} -> {self._cloud_frame})"
         )
 
+    def _refusal(self) -> str | None:
+        """Why a run requested now (``~/adapt``, an Adapt goal) is refused; None: it may start.
+        Only an active node takes requests: an inactive one is paused by its manager."""
+        return None if self.active else INACTIVE_REASON
+
     def _start(self, trigger: str) -> tuple[str, str]:
         """Start a run: its version and what was logged about it."""
+        refusal = self._refusal()
+        if refusal is not None:
+            raise AdaptationError(f"no run started: {refusal}")
         self._mount_height_from_tf()
         version = self.runs.start(trigger)
         status = self.runs.status()
@@ -554,9 +433,9 @@ class AdaptationNode(ManagedNode):
                 train_every_n=self.config["train_every_n"],
                 acknowledged=self.acknowledged,
                 duplicates=self.duplicates,
-                rejected_labels=dict(self.rejected_labels),
-                rejected_clouds=dict(self.rejected_clouds),
-                rejected_frames=dict(self.rejected_frames),
+                rejected_labels=self.rejections.counts("labels"),
+                rejected_clouds=self.rejections.counts("cloud"),
+                rejected_frames=self.rejections.counts("frame"),
                 buffer_quarantined=dict(self.buffer.quarantined),
                 unmatched={"clouds": counts.expired_clouds, "labels": counts.expired_labels},
                 matcher=asdict(counts),
@@ -587,37 +466,7 @@ class AdaptationNode(ManagedNode):
             return
         status = self.status()
         self.status_pub.publish(String(data=json.dumps(status)))
-        runs = status["runs"]
-        values = {
-            "state": status["state"],
-            "progress_percent": "" if status["progress"] is None else f"{status['progress']:.1f}",
-            "run": status["run"] or "",
-            "model_version": status["model_version"],
-            "buffer_size": str(status["buffer_size"]),
-            "frames_total": str(status["frames_total"]),
-            "frames_since_last_run": str(status["frames_since_last_run"]),
-            "runs_accepted": str(runs.get("accepted", 0)),
-            "runs_rejected": str(runs.get("rejected", 0)),
-            "runs_diverged": str(runs.get("diverged", 0)),
-            "runs_failed": str(runs.get("failed", 0)),
-            "runs_interrupted": str(runs.get("interrupted", 0)),
-            "labels_rejected": str(sum(status["rejected_labels"].values())),
-            "clouds_rejected": str(sum(status["rejected_clouds"].values())),
-            "frames_rejected": str(sum(status["rejected_frames"].values())),
-            **{
-                f"frames_rejected/{k}": str(n) for k, n in sorted(status["rejected_frames"].items())
-            },
-            "buffer_quarantined": str(sum(status["buffer_quarantined"].values())),
-            "unmatched_clouds": str(status["unmatched"]["clouds"]),
-            "unmatched_labels": str(status["unmatched"]["labels"]),
-            "updates_published": str(status["updates_published"]),
-            "last_metrics": json.dumps(status["last_metrics"]),
-        }
-        message = (
-            f"training {status['run']} {status['progress'] or 0:.0f}%"
-            if status["state"] == "running"
-            else f"idle, serving {status['model_version']}"
-        )
+        values, message = adaptation_values(status), adaptation_message(status)
         self.diagnostics_pub.publish(
             diagnostic_array(
                 self.get_clock().now().to_msg(),

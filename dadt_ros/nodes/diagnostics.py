@@ -9,10 +9,12 @@ findings out), so they are tested without a graph; the nodes only gather the fac
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import Header
@@ -81,11 +83,13 @@ class InferenceFacts:
     new_inference_errors: int  # since the last report
     last_error: str
     refused_update: str  # why the last model update was refused; "" when the last was taken
+    new_tf_fallbacks: int = 0  # detections moved with the newest transform since the last report
 
 
 def inference_findings(facts: InferenceFacts) -> list[Finding]:
     """ERROR: no model, or inference raised since the last report. WARN: a stale input, an
-    input rate under ``expected_rate_hz``, p95 latency over budget, a refused update."""
+    input rate under ``expected_rate_hz``, p95 latency over budget, a refused update, frames
+    moved to target_frame with the newest transform instead of the one at their stamp."""
     out: list[Finding] = []
     if not facts.model_loaded:
         out.append(Finding(ERROR, "no model loaded"))
@@ -121,6 +125,14 @@ def inference_findings(facts: InferenceFacts) -> list[Finding]:
         )
     if facts.refused_update:
         out.append(Finding(WARN, f"refused model update: {facts.refused_update}"))
+    if facts.new_tf_fallbacks:
+        out.append(
+            Finding(
+                WARN,
+                f"{facts.new_tf_fallbacks} frame(s) moved with the newest transform: TF had none "
+                "at their stamp",
+            )
+        )
     return out
 
 
@@ -159,3 +171,41 @@ def diagnostic_array(
         values=[KeyValue(key=k, value=v) for k, v in values.items()],
     )
     return DiagnosticArray(header=Header(stamp=stamp), status=[status])
+
+
+def adaptation_values(status: dict[str, Any]) -> dict[str, str]:
+    """The adaptation node's diagnostic key/values from its ``~/status`` dict."""
+    runs = status["runs"]
+    return {
+        "state": status["state"],
+        "progress_percent": "" if status["progress"] is None else f"{status['progress']:.1f}",
+        "run": status["run"] or "",
+        "model_version": status["model_version"],
+        "buffer_size": str(status["buffer_size"]),
+        "frames_total": str(status["frames_total"]),
+        "frames_since_last_run": str(status["frames_since_last_run"]),
+        "runs_accepted": str(runs.get("accepted", 0)),
+        "runs_rejected": str(runs.get("rejected", 0)),
+        "runs_diverged": str(runs.get("diverged", 0)),
+        "runs_failed": str(runs.get("failed", 0)),
+        "runs_interrupted": str(runs.get("interrupted", 0)),
+        "labels_rejected": str(sum(status["rejected_labels"].values())),
+        "clouds_rejected": str(sum(status["rejected_clouds"].values())),
+        **{f"clouds_rejected/{k}": str(n) for k, n in sorted(status["rejected_clouds"].items())},
+        "frames_rejected": str(sum(status["rejected_frames"].values())),
+        **{f"frames_rejected/{k}": str(n) for k, n in sorted(status["rejected_frames"].items())},
+        "buffer_quarantined": str(sum(status["buffer_quarantined"].values())),
+        "unmatched_clouds": str(status["unmatched"]["clouds"]),
+        "unmatched_labels": str(status["unmatched"]["labels"]),
+        "updates_published": str(status["updates_published"]),
+        "last_metrics": json.dumps(status["last_metrics"]),
+    }
+
+
+def adaptation_message(status: dict[str, Any]) -> str:
+    """The adaptation node's OK message: the run in progress, or the model it serves."""
+    return (
+        f"training {status['run']} {status['progress'] or 0:.0f}%"
+        if status["state"] == "running"
+        else f"idle, serving {status['model_version']}"
+    )

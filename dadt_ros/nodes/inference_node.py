@@ -3,10 +3,12 @@ swapped in while it runs.
 
 Threads, and why: the subscription callback only decodes and validates a cloud and drops it into a
 :class:`~dadt_ros.runtime.latest_slot.LatestSlot`; one *worker* thread runs the model on the newest
-cloud, so a slow frame never queues latency up (skipped clouds are counted). A *loader* thread
-validates model updates (``dadt_interfaces/ModelUpdate``) and reloads: building a detector takes
-long enough to stall either of the others. The worker picks the current model at the start of
-each frame, so a swap lands between two frames and none is lost.
+cloud, so a slow frame never queues latency up (clouds overtaken in the slot are counted as
+dropped, ``superseded``). A *loader* thread (:mod:`dadt_ros.nodes.model_updates`) validates
+model updates (``dadt_interfaces/ModelUpdate``) and reloads: building a detector takes long
+enough to stall either of the others. The worker picks the current model at the start of each
+frame, so a swap lands between two frames and none is lost. Cloud checks, shared parameters and
+counted rejections are :mod:`dadt_ros.nodes.inputs`', the adaptation node's too.
 
 Run as ``python -m dadt_ros.nodes.inference_node --ros-args --params-file
 config/inference_node.yaml -p checkpoint:=model.pt``.
@@ -20,12 +22,8 @@ import sys
 import threading
 import time
 from collections import Counter
-from concurrent.futures import Future
 from dataclasses import dataclass
-from pathlib import Path
-from queue import Queue
 from typing import Any
-from urllib.parse import unquote, urlparse
 
 import numpy as np
 from dadt_interfaces.msg import ModelUpdate
@@ -55,28 +53,27 @@ from dadt_ros.nodes.diagnostics import (
     diagnostic_array,
     inference_findings,
 )
-from dadt_ros.nodes.lifecycle import (
-    ManagedNode,
-    check_choices,
-    declare_autostart,
-    parameter_descriptor,
-    run_managed,
+from dadt_ros.nodes.inputs import (
+    SHARED_CHOICES,
+    SHARED_PARAMETERS,
+    CloudRejected,
+    Rejections,
+    checkpoint_path,
+    declare_parameters,
+    decode_cloud,
 )
-from dadt_ros.nodes.markers import detections_to_markers
-from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos, detections_qos, model_update_qos
+from dadt_ros.nodes.lifecycle import ManagedNode, check_choices, parameter_descriptor, run_managed
+from dadt_ros.nodes.markers import detections_to_markers, marker_lifetime_s
+from dadt_ros.nodes.model_updates import ModelUpdates
+from dadt_ros.nodes.qos import cloud_qos, detections_qos, model_update_qos
 from dadt_ros.nodes.ros_cloud import detections_to_ros, stamp_to_ns
 from dadt_ros.nodes.transforms import TfListener, TransformError, transform_boxes
-from dadt_ros.pointcloud import PointCloudError, cloud_to_xyzi
 from dadt_ros.runtime.latency import LatencyStats
 from dadt_ros.runtime.latest_slot import LatestSlot
 from dadt_ros.runtime.model_holder import (
-    INTENSITY_MODES,
     InferenceWorker,
     ModelHolder,
     SwapRecord,
-    UpdateRefused,
-    checkpoint_version,
-    normalise_intensity,
 )
 from dadt_ros.sim.profiles import PROFILES
 
@@ -88,8 +85,9 @@ DETECTIONS_TOPIC = "detections"
 MARKERS_TOPIC = "markers"
 UPDATE_TOPIC = "model_update"
 DIAGNOSTICS_PERIOD_S = 1.0
-WARNING_PERIOD_S = 5.0  # at most one warning per rejection reason this often
-RELOAD_TIMEOUT_S = 120.0
+#: Why a decoded cloud was dropped without detections (``dropped/<reason>`` in diagnostics).
+SUPERSEDED = "superseded"  # a newer cloud replaced it in the slot while the worker was busy
+INACTIVE = "inactive"  # its detections were ready after the node was deactivated
 
 
 class InferenceConfigError(ValueError):
@@ -107,18 +105,10 @@ class CloudFrame:
 
 #: name -> (default, descriptor). score_threshold may be changed while running.
 PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
-    "checkpoint": ("", parameter_descriptor("Checkpoint file to serve; '' for the shipped model")),
+    **SHARED_PARAMETERS,
     "score_threshold": (
         0.3,
         parameter_descriptor("Minimum detection score", float_range=(0.0, 1.0), read_only=False),
-    ),
-    "qos": (
-        "sensor_data",
-        parameter_descriptor("QoS of the input cloud subscription", choices=CLOUD_QOS_NAMES),
-    ),
-    "max_points": (
-        2_000_000,
-        parameter_descriptor("Clouds with more points are rejected", int_range=(1, 100_000_000)),
     ),
     "precision": ("auto", parameter_descriptor(HELP["precision"], choices=PRECISIONS)),
     "backend": ("auto", parameter_descriptor(HELP["backend"], choices=BACKENDS)),
@@ -150,12 +140,6 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
             "TF frame whose z = 0 is the road (base_footprint; base_link where it lies on the "
             "ground). Set: z_shift is the cloud frame's height in it minus the model's sensor's, "
             "from TF; '' = the z_shift parameter"
-        ),
-    ),
-    "intensity_mode": (
-        "unit",
-        parameter_descriptor(
-            "Intensity scaling: unit (0..1 as is), byte (/255), tanh", choices=INTENSITY_MODES
         ),
     ),
     "expected_rate_hz": (
@@ -199,28 +183,24 @@ class InferenceNode(ManagedNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        for name, (default, descriptor) in PARAMETERS.items():
-            self.declare_parameter(name, default, descriptor)
-        declare_autostart(self)
-        self.config = {name: self.get_parameter(name).value for name in PARAMETERS}
-        self.checkpoint_path = self._checkpoint_path()
+        self.config = declare_parameters(self, PARAMETERS)
+        self.checkpoint_path = checkpoint_path(self.config)
         self.holder: ModelHolder | None = None
         self.worker: InferenceWorker | None = None
-        self._loader: threading.Thread | None = None
+        self.updates: ModelUpdates | None = None
         self.latency = LatencyStats()
         self.slot = LatestSlot()
         self.dropped_points = 0
         self.received = 0  # = processed + skipped + rejected + errors + (<= 2 in flight)
-        self.rejected: Counter[str] = Counter()
+        self.rejections = Rejections(self.get_logger())
+        self.dropped: Counter[str] = Counter()  # decoded clouds without detections, by reason
         self._counts_lock = threading.Lock()
-        self._warned_at: dict[str, float] = {}
-        self._jobs: Queue = Queue()
         self.arrivals = ArrivalClock()
         self._errors_reported = 0
         self._last_error = ""
-        self._refused_update = ""  # the last update's refusal; cleared by the next swap
         self.tf: TfListener | None = None
         self.tf_unavailable = 0  # lookups that failed (outputs kept in the cloud's frame)
+        self._tf_fallbacks_reported = 0
         self._mount_heights: dict[str, float] = {}
         self._configured_publishers: list[Any] = []
         self._configured_services: list[Any] = []
@@ -237,17 +217,10 @@ class InferenceNode(ManagedNode):
             raise CheckpointError("no model loaded: the node is not configured")
         return self.holder
 
-    def _checkpoint_path(self) -> Path:
-        from dadt_ros.models.pretrained import default_checkpoint_path
-
-        named = str(self.config["checkpoint"])
-        return Path(named).expanduser() if named else default_checkpoint_path()
-
     # --------------------------------------------------------------------- lifecycle
 
     def _configure(self) -> None:
-        choices = {"qos": CLOUD_QOS_NAMES, "intensity_mode": INTENSITY_MODES}
-        check_choices(self.config, choices, InferenceConfigError)
+        check_choices(self.config, SHARED_CHOICES, InferenceConfigError)
         compute = ComputeOptions(
             self.config["precision"], self.config["backend"], int(self.config["threads"])
         )
@@ -259,11 +232,16 @@ class InferenceNode(ManagedNode):
         )
         self.markers_pub = self.create_lifecycle_publisher(MarkerArray, MARKERS_TOPIC, reliable)
         self._configured_publishers = [self.detections_pub, self.markers_pub]
+        self.updates = updates = ModelUpdates(
+            lambda: self.serving, self.checkpoint_path, self.get_logger()
+        )
         # Own group: a reload waits for the loader without holding up cloud callbacks.
         services = MutuallyExclusiveCallbackGroup()
         self._configured_services = [
-            self.create_service(Trigger, "~/reload", self._on_reload, callback_group=services),
-            self.create_service(Trigger, "~/rollback", self._on_rollback, callback_group=services),
+            self.create_service(Trigger, "~/reload", updates.on_reload, callback_group=services),
+            self.create_service(
+                Trigger, "~/rollback", updates.on_rollback, callback_group=services
+            ),
         ]
         if self.config["target_frame"] or self.config["ground_frame"]:
             self.tf = TfListener(self)
@@ -276,22 +254,21 @@ class InferenceNode(ManagedNode):
             on_error=self._on_inference_error,
             on_new_model=self._on_new_model,
         )
-        self._jobs = Queue()
-        self._loader = threading.Thread(target=self._load, name="model-loader", daemon=True)
         self.worker.start()
-        self._loader.start()
+        updates.start()
         self.get_logger().info(
             f"configured: {self.holder.current()[1]} from {self.checkpoint_path}"
         )
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        assert self.holder is not None  # the state machine activates configured nodes only
+        # The state machine activates configured nodes only.
+        assert self.holder is not None and self.updates is not None
         self.active_subscriptions = [
             self.create_subscription(
                 PointCloud2, POINTS_TOPIC, self._on_cloud, cloud_qos(self.config["qos"])
             ),
             self.create_subscription(
-                ModelUpdate, UPDATE_TOPIC, self._on_update, model_update_qos()
+                ModelUpdate, UPDATE_TOPIC, self.updates.on_update, model_update_qos()
             ),
         ]
         self.arrivals.restart()
@@ -309,10 +286,9 @@ class InferenceNode(ManagedNode):
         model, publishers and services; whatever configure made so far."""
         if self.worker is not None:
             self.worker.stop()
-        if self._loader is not None:
-            self._jobs.put(None)
-            self._loader.join(10.0)
-        self.worker = self._loader = None
+        if self.updates is not None:
+            self.updates.stop()
+        self.worker = None
         for publisher in self._configured_publishers:
             self.destroy_lifecycle_publisher(publisher)
         for service in self._configured_services:
@@ -325,51 +301,27 @@ class InferenceNode(ManagedNode):
 
     # --------------------------------------------------------------------- clouds
 
-    def _reject(self, reason: str, detail: str) -> None:
-        with self._counts_lock:
-            self.rejected[reason] += 1
-            total = self.rejected[reason]
-        now = time.monotonic()
-        if now - self._warned_at.get(reason, -WARNING_PERIOD_S) >= WARNING_PERIOD_S:
-            self._warned_at[reason] = now
-            self.get_logger().warning(f"rejected cloud ({reason}, {total} so far): {detail}")
-
     def _on_cloud(self, msg: PointCloud2) -> None:
         received_at = time.monotonic()
         self.arrivals.add(received_at)  # rejected clouds count too: the input is not stale
         with self._counts_lock:
             self.received += 1
-        # Count from the header first: a huge cloud is refused before its payload is touched.
-        num_points = int(msg.height) * int(msg.width)
-        if num_points > self.config["max_points"]:
-            self._reject(
-                "too_many_points", f"{num_points} points, max_points is {self.config['max_points']}"
-            )
-            return
-        if num_points == 0:
-            self._reject("empty", "the cloud has no points")
-            return
         try:
-            points, info = cloud_to_xyzi(msg)
-        except PointCloudError as exc:
-            self._reject("malformed", str(exc))
-            return
-        if len(points) == 0:
-            self._reject("non_finite", f"all {num_points} points have non-finite x, y or z")
+            points, info = decode_cloud(
+                msg, self.config["max_points"], self.config["intensity_mode"]
+            )
+        except CloudRejected as exc:
+            self.rejections.add("cloud", exc.reason, exc.detail)
             return
         if info.num_dropped:
             with self._counts_lock:
                 self.dropped_points += info.num_dropped
-        normalise_intensity(points, self.config["intensity_mode"])
         self.slot.put(CloudFrame(msg.header, points, received_at))
 
     def _tf_failed(self, what: str, exc: Exception) -> None:
         with self._counts_lock:
             self.tf_unavailable += 1
-        now = time.monotonic()
-        if now - self._warned_at.get("tf", -WARNING_PERIOD_S) >= WARNING_PERIOD_S:
-            self._warned_at["tf"] = now
-            self.get_logger().warning(f"{what}: {exc}")
+        self.rejections.warn("tf", f"{what}: {exc}")
 
     def _z_shift(self, cloud_frame: str) -> float:
         """The z_shift parameter, or with ground_frame set the mount height from TF minus the
@@ -402,14 +354,17 @@ class InferenceNode(ManagedNode):
             model = HeightShiftedModel(model, z_shift)
         return model.predict([frame.points], threshold)[0]
 
-    def _in_target_frame(self, frame_id: str, detections: Detections) -> tuple[str, Detections]:
-        """``detections`` moved to target_frame; kept in the cloud's frame (and counted) while
-        TF cannot link the two."""
+    def _in_target_frame(
+        self, frame_id: str, stamp_ns: int, detections: Detections
+    ) -> tuple[str, Detections]:
+        """``detections`` moved to target_frame with the transform at the cloud's stamp (the
+        newest, counted, where TF has none at that time); kept in the cloud's frame (and
+        counted) while TF cannot link the two."""
         target = self.config["target_frame"]
         if not target or target == frame_id or self.tf is None:
             return frame_id, detections
         try:
-            matrix = self.tf.lookup(target, frame_id)
+            matrix = self.tf.lookup(target, frame_id, stamp_ns)
         except TransformError as exc:
             self._tf_failed(f"detections stay in {frame_id!r}", exc)
             return frame_id, detections
@@ -418,15 +373,19 @@ class InferenceNode(ManagedNode):
         )
 
     def _publish(self, frame: CloudFrame, detections: Detections, version: str) -> None:
-        frame_id, detections = self._in_target_frame(frame.header.frame_id, detections)
+        if not self.active:  # deactivated while the frame ran: lifecycle publishers are off
+            with self._counts_lock:
+                self.dropped[INACTIVE] += 1
+            return
+        stamp_ns = stamp_to_ns(frame.header.stamp)
+        frame_id, detections = self._in_target_frame(frame.header.frame_id, stamp_ns, detections)
         header = Header(stamp=frame.header.stamp, frame_id=frame_id)
         self.detections_pub.publish(
-            detections_to_ros(
-                detections, stamp_ns=stamp_to_ns(header.stamp), frame_id=header.frame_id
-            )
+            detections_to_ros(detections, stamp_ns=stamp_ns, frame_id=header.frame_id)
         )
         if self.markers_pub.get_subscription_count():  # ~30 ms of Python for 100 boxes
-            self.markers_pub.publish(detections_to_markers(detections, header))
+            lifetime = marker_lifetime_s(self.arrivals.rate_hz())
+            self.markers_pub.publish(detections_to_markers(detections, header, lifetime_s=lifetime))
         self.latency.add(time.monotonic() - frame.received_at)
 
     def _on_inference_error(self, exc: Exception) -> None:
@@ -441,96 +400,6 @@ class InferenceNode(ManagedNode):
             f"frame of {record.previous_version}"
         )
 
-    # --------------------------------------------------------------------- models
-
-    def _load(self) -> None:
-        while (job := self._jobs.get()) is not None:
-            try:
-                job()
-            except Exception as exc:  # the loader must outlive any one bad job
-                self.get_logger().error(f"model loader: {type(exc).__name__}: {exc}")
-
-    def _on_update(self, msg: ModelUpdate) -> None:
-        received_at = time.monotonic()
-        self._jobs.put(lambda: self._apply_update(msg, received_at))
-
-    def _update_bytes(self, msg: ModelUpdate) -> bytes:
-        if len(msg.weights):
-            return bytes(msg.weights)
-        if not msg.uri:
-            return b""  # refused as "empty" by the holder
-        parsed = urlparse(msg.uri)
-        if parsed.scheme != "file":
-            raise self.serving.refuse("uri", f"cannot fetch {msg.uri!r}: only file:// URIs")
-        try:
-            return Path(unquote(parsed.path)).read_bytes()
-        except OSError as exc:
-            raise self.serving.refuse("uri", f"cannot read {msg.uri}: {exc}") from exc
-
-    def _apply_update(self, msg: ModelUpdate, received_at: float) -> None:
-        version = msg.version or f"unnamed@{msg.header.stamp.sec}"
-        try:
-            model, meta = self.serving.load_update(self._update_bytes(msg), msg.sha256 or None)
-        except UpdateRefused as exc:
-            self._refused_update = f"{version!r} ({exc.reason})"
-            self.get_logger().error(
-                f"refused model update {version!r} ({exc.reason}); still serving "
-                f"{self.serving.current()[1]}: {exc}"
-            )
-            return
-        validated_s = time.monotonic() - received_at
-        record = self.serving.swap(model, version, meta, validated_s=validated_s)
-        self._refused_update = ""
-        self.get_logger().info(
-            f"swapped model {record.previous_version} -> {version} "
-            f"(validated in {1e3 * validated_s:.0f} ms)"
-        )
-
-    def _reload(self) -> str:
-        data = self.checkpoint_path.read_bytes()
-        started = time.monotonic()
-        model, meta = self.serving.load_update(data)
-        version = checkpoint_version(meta, self.checkpoint_path)
-        record = self.serving.swap(
-            model, version, meta, kind="reload", validated_s=time.monotonic() - started
-        )
-        return f"reloaded {self.checkpoint_path}: {record.previous_version} -> {version}"
-
-    def _on_reload(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        done: Future = Future()
-
-        def job() -> None:
-            try:
-                done.set_result(self._reload())
-            except Exception as exc:  # reported to the caller, not lost with the thread
-                done.set_exception(exc)
-
-        self._jobs.put(job)
-        try:
-            response.message = done.result(RELOAD_TIMEOUT_S)
-            response.success = True
-        except Exception as exc:
-            response.success, response.message = False, f"reload failed: {exc}"
-        self._log_answer(response)
-        return response
-
-    def _on_rollback(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        try:
-            record = self.serving.rollback()
-            response.success = True
-            response.message = f"rolled back {record.previous_version} -> {record.version}"
-        except CheckpointError as exc:
-            response.success, response.message = False, str(exc)
-        self._log_answer(response)
-        return response
-
-    def _log_answer(self, response: Trigger.Response) -> None:
-        # Two call sites: rclpy refuses one call site logging at two severities.
-        if response.success:
-            self.get_logger().info(response.message)
-        else:
-            self.get_logger().warning(response.message)
-
     # --------------------------------------------------------------------- diagnostics
 
     def diagnostic_values(self) -> dict[str, str]:
@@ -541,8 +410,10 @@ class InferenceNode(ManagedNode):
             return {"model_version": "", "lifecycle_active": "false"}
         latency = self.latency.percentiles_ms()
         counts = holder.counts()
+        rejected = self.rejections.counts("cloud")
+        tf_fallbacks = self.tf.fallback_counts() if self.tf is not None else {}
         with self._counts_lock:
-            rejected = dict(self.rejected)
+            dropped = {**dict(self.dropped), SUPERSEDED: self.slot.skipped}
             values = {
                 "model_version": holder.current()[1],
                 "latency_p50_ms": f"{latency['p50_ms']:.2f}",
@@ -554,9 +425,13 @@ class InferenceNode(ManagedNode):
                 "dropped_points": str(self.dropped_points),
                 "inference_errors": str(worker.errors),
                 "tf_unavailable": str(self.tf_unavailable),
+                "tf_newest_fallbacks": str(sum(tf_fallbacks.values())),
                 "compute": serving_summary(holder.current()[0]),
             }
-        values.update({f"rejected/{reason}": str(n) for reason, n in sorted(rejected.items())})
+        values.update({f"rejected/{reason}": str(n) for reason, n in rejected.items()})
+        values["dropped"] = str(sum(dropped.values()))
+        values.update({f"dropped/{reason}": str(n) for reason, n in sorted(dropped.items())})
+        values.update({f"tf_newest_fallbacks/{r}": str(n) for r, n in tf_fallbacks.items()})
         values["updates_accepted"] = str(counts["accepted"])
         values["updates_refused"] = str(sum(counts["refused"].values()))
         values.update(
@@ -575,6 +450,9 @@ class InferenceNode(ManagedNode):
     def _facts(self, values: dict[str, str]) -> InferenceFacts:
         errors = int(values.get("inference_errors", self._errors_reported))
         new_errors, self._errors_reported = max(0, errors - self._errors_reported), errors
+        fallbacks = int(values.get("tf_newest_fallbacks", self._tf_fallbacks_reported))
+        new_fallbacks = max(0, fallbacks - self._tf_fallbacks_reported)
+        self._tf_fallbacks_reported = fallbacks
         return InferenceFacts(
             model_loaded=bool(values["model_version"]),
             active=self.active,
@@ -585,7 +463,8 @@ class InferenceNode(ManagedNode):
             latency_budget_ms=float(self.get_parameter("latency_budget_ms").value),
             new_inference_errors=new_errors,
             last_error=self._last_error,
-            refused_update=self._refused_update,
+            refused_update=self.updates.refused_update if self.updates is not None else "",
+            new_tf_fallbacks=new_fallbacks,
         )
 
     def _publish_diagnostics(self) -> None:

@@ -33,6 +33,9 @@ from dadt_ros.nodes.qos import CLOUD_QOS_NAMES, cloud_qos
 from dadt_ros.nodes.ros_cloud import MessageTypeError, msg_class, ns_to_stamp
 
 CLOCK_PERIOD_S = 0.025  # /clock at 40 Hz while waiting, the rate ``ros2 bag play --clock`` uses
+CLOCK_TOPIC = "/clock"
+#: Why a bag topic is not replayed although asked for (ReplaySummary.skipped).
+CLOCK_REPLACED = "the bag's /clock: --clock publishes the bag time instead"
 ACK_TIMEOUT_S = 5.0  # how long reliable publishers may take to deliver the last messages
 REPLAY_QOS_NAMES = ("bag", *CLOUD_QOS_NAMES)
 
@@ -82,7 +85,7 @@ class ReplaySummary:
     """What one replay published."""
 
     counts: dict[str, int] = field(default_factory=dict)
-    skipped: dict[str, str] = field(default_factory=dict)  # topic -> type without a class
+    skipped: dict[str, str] = field(default_factory=dict)  # topic -> why not replayed
     frames: int = 0
     passes: int = 0
     wall_s: float = 0.0
@@ -136,6 +139,12 @@ class BagReplayer:
                     f"{self.bag}: no topic {', '.join(missing)} (topics: {sorted(types)})"
                 )
             types = {t: types[t] for t in topics}
+        if clock and CLOCK_TOPIC in types:
+            # As rosbag2 does: with --clock the player is the time source, and a recorded
+            # /clock beside it would send every subscriber two times.
+            del types[CLOCK_TOPIC]
+            self.summary.skipped[CLOCK_TOPIC] = CLOCK_REPLACED
+            node.get_logger().info(f"not replaying {CLOCK_TOPIC}: {CLOCK_REPLACED}")
         self.names = _published_names(types, remap or {}, self.bag)  # bag topic -> published
         self.start_ns = bag_info(self.bag)["start_ns"] + round(start_offset * 1e9)
         offers = bag_topic_qos(self.bag) if qos == "bag" else {}

@@ -135,6 +135,27 @@ def test_a_failed_configure_leaves_the_node_up_and_unconfigured(ros_domain, tmp_
             wait_level(collector, "dadt_inference", DiagnosticStatus.ERROR)
 
 
+def refused_while_inactive(collector, node: str) -> None:
+    """Configured but inactive: ~/adapt answers why not, an Adapt goal is rejected."""
+    from dadt_interfaces.action import Adapt
+    from rclpy.action import ActionClient
+    from std_srvs.srv import Trigger
+
+    answer = call_service(collector.node, Trigger, f"{NS}/{node}/adapt", Trigger.Request())
+    assert not answer.success and "not active" in answer.message, answer.message
+    client = ActionClient(collector.node, Adapt, f"{NS}/{node}/adapt")
+    try:
+        assert client.wait_for_server(timeout_sec=scaled(10)), "no Adapt action server"
+        future = client.send_goal_async(Adapt.Goal())
+        deadline = time.monotonic() + scaled(10)
+        while not future.done():
+            assert time.monotonic() < deadline, "no answer to the Adapt goal"
+            time.sleep(0.05)
+        assert not future.result().accepted
+    finally:
+        client.destroy()
+
+
 def test_adaptation_node_walks_the_lifecycle_through_its_services(ros_domain, tmp_path: Path):
     checkpoint = tiny_checkpoint(tmp_path / "v0.pt")
     node = "dadt_adaptation"
@@ -147,12 +168,14 @@ def test_adaptation_node_walks_the_lifecycle_through_its_services(ros_domain, tm
             assert change(collector, node, Transition.TRANSITION_CONFIGURE)
             assert (tmp_path / "buffer").is_dir()  # configure opened the buffer
             assert collector.node.count_subscribers(f"{NS}/labels") == 0
+            refused_while_inactive(collector, node)
             assert change(collector, node, Transition.TRANSITION_ACTIVATE)
             wait_subscribers(collector, f"{NS}/labels", 1)
             wait_subscribers(collector, f"{NS}/points", 1)
             wait_level(collector, "dadt_adaptation", DiagnosticStatus.OK)
             assert change(collector, node, Transition.TRANSITION_DEACTIVATE)
             wait_subscribers(collector, f"{NS}/labels", 0)
+            refused_while_inactive(collector, node)
             assert change(collector, node, Transition.TRANSITION_CLEANUP)
             wait_level(collector, "dadt_adaptation", DiagnosticStatus.ERROR)
             assert change(collector, node, Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)

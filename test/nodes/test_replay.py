@@ -194,3 +194,35 @@ def test_bad_options_give_one_clear_error(ros_domain, small_bag, capsys):
     with pytest.raises(SystemExit):
         main(["replay", str(small_bag), "--rate", "-1"])
     assert "expected a number >= 0" in capsys.readouterr().err
+
+
+def test_with_clock_the_bags_own_clock_is_not_replayed(ros_domain, tmp_path, capsys):
+    """As rosbag2 does: --clock makes the replay the time source, so a /clock the bag recorded
+    stays in the bag (two time sources would make every use_sim_time node jump)."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    bag = tmp_path / "with_clock"
+    with Writer(bag, version=9) as writer:
+        clock = writer.add_connection("/clock", "rosgraph_msgs/msg/Clock", typestore=store)
+        header = writer.add_connection("/header", "std_msgs/msg/Header", typestore=store)
+        for i in range(3):
+            stamp = store.types["builtin_interfaces/msg/Time"](sec=1000 + i, nanosec=0)
+            message = store.types["rosgraph_msgs/msg/Clock"](clock=stamp)
+            writer.write(clock, i, store.serialize_cdr(message, "rosgraph_msgs/msg/Clock"))
+            msg = store.types["std_msgs/msg/Header"](stamp=stamp, frame_id="x")
+            writer.write(header, i, store.serialize_cdr(msg, "std_msgs/msg/Header"))
+    assert main(["replay", str(bag), "--rate", "0", "--clock"]) == 0
+    out = capsys.readouterr().out
+    assert "replayed 3 messages" in out and "/clock" in out and "--clock publishes" in out
+    assert main(["replay", str(bag), "--rate", "0"]) == 0  # without --clock: replayed as data
+    assert "replayed 6 messages" in capsys.readouterr().out
+
+    from dadt_ros.nodes.lifecycle import ros_node
+    from dadt_ros.nodes.replay import CLOCK_TOPIC, BagReplayer
+
+    with ros_node("clock_check") as node:
+        replayer = BagReplayer(node, bag, rate=0, clock=True)
+        assert CLOCK_TOPIC not in replayer.publishers and replayer.published_topics == ["/header"]
+        # The bag reader is asked for the replayed topics only: no recorded /clock comes back.
+        read = {m.topic for m in read_raw_messages(bag, replayer.publishers)}
+        assert read == {"/header"}
+        assert replayer.run().counts == {"/header": 3}
