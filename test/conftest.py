@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from dadt_ros.data.shared_data import SharedDataMissing, kitti_0005_root
+from dadt_ros.data.shared_data import SharedDataMissing, kitti_0005_root, kitti_0005_test_root
 from dadt_ros.paths import REPO_DIR, shared_data_dir
 
 # One compute thread per process: tests start node subprocesses beside themselves, and OpenMP
@@ -39,6 +39,15 @@ def kitti_0005(shared_data: Path) -> Path:
     """Root (holding ``training/``) of the 132 labelled KITTI 0005 frames, extracted once to the cache."""
     try:
         return kitti_0005_root()
+    except SharedDataMissing as exc:
+        pytest.skip(str(exc))
+
+
+@pytest.fixture(scope="session")
+def kitti_0005_test(shared_data: Path) -> Path:
+    """Root of KITTI 0005's test split (frames 132-153, ``ImageSets/test.txt``): score only."""
+    try:
+        return kitti_0005_test_root()
     except SharedDataMissing as exc:
         pytest.skip(str(exc))
 

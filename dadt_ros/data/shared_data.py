@@ -26,12 +26,22 @@ def extract_once(archive: Path, name: str) -> Path:
 
 def kitti_0005_root() -> Path:
     """Root (holding ``training/``) of the 132 labelled KITTI drive-0005 frames."""
-    archive = shared_data_dir() / "kitti_0005" / "kitti_0005_train.tar.xz"
+    return _kitti_root("kitti_0005_train.tar.xz", "kitti_0005")
+
+
+def kitti_0005_test_root() -> Path:
+    """Root (holding ``training/`` and ``ImageSets/test.txt``) of KITTI drive 0005's test split,
+    frames 132-153: only ever scored on, never trained, validated or chosen on (issue 20)."""
+    return _kitti_root("kitti_0005_test.tar.xz", "kitti_0005_test")
+
+
+def _kitti_root(archive_name: str, cache_name: str) -> Path:
+    archive = shared_data_dir() / "kitti_0005" / archive_name
     if not archive.is_file():
         raise SharedDataMissing(
             f"{archive} not found (set DADT_SHARED_DATA or place ../shared/data)"
         )
-    out = extract_once(archive, "kitti_0005")
+    out = extract_once(archive, cache_name)
     for candidate in [out, *sorted(p.parent for p in out.rglob("training"))]:
         if (candidate / "training" / "velodyne").is_dir():
             return candidate
