@@ -127,9 +127,11 @@ def kitti_gap_intervals(
 
         frames = [restrict_to_camera_view(f) for f in frames]
 
-    def mean_ap(chosen: Sequence[Sequence[Detections]], indices: np.ndarray) -> dict[str, list]:
+    def mean_ap(
+        chosen: Sequence[Sequence[Detections]], indices: np.ndarray
+    ) -> dict[str, list[float | None]]:
         picked = [frames[i] for i in indices]
-        values: dict[str, list] = {}
+        values: dict[str, list[float | None]] = {}
         for run in chosen:
             scored = evaluate_predictions(picked, [run[i] for i in indices], "kitti", classes)
             for cls in classes:
@@ -142,9 +144,10 @@ def kitti_gap_intervals(
         low, high = mean_ap(runs[: len(baseline)], indices), mean_ap(runs[len(baseline) :], indices)
         out: dict[str, float | None] = {}
         for key, base in low.items():
-            cand = high[key]
-            defined = None not in base and None not in cand
-            out[key] = float(np.mean(cand) - np.mean(base)) if defined else None
+            b = [v for v in base if v is not None]
+            c = [v for v in high[key] if v is not None]
+            defined = len(b) == len(base) and len(c) == len(high[key])
+            out[key] = float(np.mean(c) - np.mean(b)) if defined else None
         return out
 
     return paired_bootstrap(len(frames), gap, resamples=resamples, level=level, seed=seed)
