@@ -409,6 +409,18 @@ OPTIONS: tuple[Option, ...] = (
         node=True,
     ),
     Option(
+        "copy_paste",
+        int,
+        0,
+        "copy-paste augmentation: fill each finetuning scene up to this many objects of every "
+        "trained class with objects (points and box) cut from the finetuning frames, pasted at "
+        "their recorded place where they overlap no box in bird's-eye view, the scene's points "
+        "inside a pasted box removed (0: off)",
+        range=Range(0, 100),
+        cli="--copy-paste",
+        node=False,
+    ),
+    Option(
         "augment",
         dict,
         None,
@@ -471,6 +483,7 @@ class FinetuneOptions:
     precision: str = _field("precision")
     threads: int = _field("threads")
     seed: int = _field("seed")
+    copy_paste: int = _field("copy_paste")
     augment: dict[str, Any] | None = _field("augment")
     fov_deg: float | None = _field("fov_deg")
 

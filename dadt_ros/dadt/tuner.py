@@ -268,6 +268,21 @@ def student_model(model: Detector, config: FinetuneConfig) -> tuple[Detector, li
     return student, carry_head(student, model)
 
 
+def copy_paste_augment(
+    augment: dict[str, Any] | None, copy_paste: int, class_names: Sequence[str]
+) -> dict[str, Any]:
+    """The finetune's augmentation: the pre-training's (or the config's) without its own
+    ground-truth sampling, whose counts were set for thousands of source frames; with
+    ``copy_paste`` > 0, sampling from the finetuning frames themselves, every trained class
+    filled up to ``copy_paste`` objects a scene (:class:`dadt_ros.train.augment.GroundTruthSampler`:
+    BEV-overlap check, the scene's points inside a pasted box removed)."""
+    out = dict(augment or {})
+    out.pop("gt_sampling", None)
+    if copy_paste > 0:
+        out["gt_sampling"] = {name: int(copy_paste) for name in class_names}
+    return out
+
+
 def keeps_last(config: FinetuneConfig, val_frames: int) -> bool:
     """Whether the run keeps its last validated checkpoint rather than the best-scoring one:
     ``checkpoint_rule`` last, or auto with a validation part too small to choose by."""
@@ -297,6 +312,27 @@ def validation_score(model: Detector, frames: Sequence[LabelledFrame], metric: s
     return float(np.mean(values)) if values else 0.0
 
 
+def ema_decay_at(decay: float, step: int) -> float:
+    """The EMA's decay after optimiser step ``step`` (1-based): ``decay``, warmed up as
+    ``(1 + step) / (10 + step)`` so that early averages do not stay anchored at the start
+    weights (the first update takes 2/11 of the new weights)."""
+    return min(decay, (1 + step) / (10 + step))
+
+
+def update_ema(average: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    """``average <- decay * average + (1 - decay) * model`` for every floating-point tensor of
+    the state dict (parameters and batch-norm statistics); integer buffers (batch-norm's step
+    counter) are copied."""
+    with torch.no_grad():
+        for avg, cur in zip(
+            average.state_dict().values(), model.state_dict().values(), strict=True
+        ):
+            if avg.dtype.is_floating_point:
+                avg.mul_(decay).add_(cur.detach(), alpha=1 - decay)
+            else:
+                avg.copy_(cur)
+
+
 class _FinetuneTrainer(Trainer):
     """The Trainer plus an optional weight EMA and periodic validation that keeps the best."""
 
@@ -315,16 +351,7 @@ class _FinetuneTrainer(Trainer):
     def train_step(self, batch: dict) -> dict[str, float]:
         logs = super().train_step(batch)
         if self.ema is not None:
-            # Warm-up: early averages must not stay anchored to the freshly reset head.
-            decay = min(self.ema_decay, (1 + self.step) / (10 + self.step))
-            with torch.no_grad():
-                for avg, cur in zip(
-                    self.ema.state_dict().values(), self.model.state_dict().values(), strict=True
-                ):
-                    if avg.dtype.is_floating_point:
-                        avg.mul_(decay).add_(cur.detach(), alpha=1 - decay)
-                    else:
-                        avg.copy_(cur)
+            update_ema(self.ema, self.model, ema_decay_at(self.ema_decay, self.step))
         if time.perf_counter() >= self.deadline:
             raise _Stop("time_budget")
         return logs
@@ -383,8 +410,7 @@ def finetune(
 
     source_train = meta.config.get("train", {})
     augment = source_train.get("augment") if config.augment is None else config.augment
-    augment = dict(augment or {})
-    augment.pop("gt_sampling", None)  # ~100 frames give too few objects to sample from
+    augment = copy_paste_augment(augment, config.copy_paste, model.class_names)
     fov = source_train.get("fov_deg") if config.fov_deg == -1.0 else config.fov_deg
     dataset = DetectionDataset(
         masked,

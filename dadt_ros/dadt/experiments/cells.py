@@ -52,6 +52,17 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # What a user gets from ``dadt finetune``: the pre-trained head and the tuner's own rules.
     "vanilla_keep": {"method": "vanilla", "head": "keep", "rules": "user"},
     "dadt_keep": {"method": "dadt", "head": "keep", "rules": "user", "teacher_height": "auto"},
+    # The real protocol's candidates (issue 20): EMA of the weights, DADT's lighter weights.
+    "vanilla_ema": {"method": "vanilla", "head": "keep", "rules": "user", "ema_decay": 0.99},
+    "dadt_l03_ema": {
+        "method": "dadt",
+        "head": "keep",
+        "rules": "user",
+        "teacher_height": "auto",
+        "lambda_o": 0.3,
+        "lambda_c": 0.3,
+        "ema_decay": 0.99,
+    },
 }
 
 
@@ -91,6 +102,10 @@ class CellSpec:
     lambda_c: float = 1.0
     teacher_height: str = "off"
     ema_decay: float | None = None
+    #: Objects of each class a finetuning scene is filled up to by copy-paste (0: off).
+    copy_paste: int = 0
+    #: Optimiser steps of this cell; None: the protocol's (``real_test`` runs the tuner's).
+    steps: int | None = None
     lr: float | None = None  # None: the tuner's default peak learning rate
     head: str = "new"  # the paper's fresh head; "keep" starts from the init model's
     init: str = "source"
@@ -109,9 +124,10 @@ class CellSpec:
         return f"{self.experiment}__{self.target}__{self.variant}__n{frames}__s{self.seed}"
 
 
-#: The CellSpec fields that are finetuning options, passed to the tuner as they are.
+#: The CellSpec fields that are finetuning options, passed to the tuner as they are (steps:
+#: resolved against the protocol's, see :meth:`CellRunner.finetune_config`).
 SPEC_OPTIONS: tuple[str, ...] = tuple(
-    f.name for f in dataclass_fields(CellSpec) if f.name in OPTION_NAMES
+    f.name for f in dataclass_fields(CellSpec) if f.name in OPTION_NAMES and f.name != "steps"
 )
 
 
@@ -201,6 +217,8 @@ def target_identity(target: Target) -> dict[str, Any]:
     if not target.folds:
         for key in ("folds", "fold", "guard"):
             fields.pop(key)
+    if not target.test_split:
+        fields.pop("test_split")  # added later: the other targets' ids stay
     return fields
 
 
@@ -354,6 +372,8 @@ class CellRunner:
             ("lambda_c", 1.0),
             ("teacher_height", "off"),
             ("rules", "paper"),
+            ("copy_paste", 0),
+            ("steps", None),
         )
         for key, default in defaults:
             if fields[key] == default:  # added later: at their default, hashes stay
@@ -368,7 +388,7 @@ class CellRunner:
         decided_by = {
             "spec": fields,
             "source": self.source[1].weights_sha256,
-            "steps": p.steps,
+            "steps": spec.steps or p.steps,
             "batch_size": p.batch_size,
             "validations": p.validations,
             "val_fraction": VAL_FRACTION,
@@ -493,7 +513,7 @@ class CellRunner:
         return FinetuneConfig(
             **options,
             source_beams=target.source_beams,
-            steps=self.protocol.steps,
+            steps=spec.steps or self.protocol.steps,
             batch_size=self.protocol.batch_size,
             val_fraction=VAL_FRACTION,
             validations=self.protocol.validations,

@@ -66,10 +66,15 @@ class Target:
     folds: int = 0
     fold: int = 0
     guard: int = REAL_GUARD
+    #: KITTI 0005's real protocol (issue 20): the pool is every shared train frame, the
+    #: evaluation part the separate test split (frames 132-153), never trained or chosen on.
+    test_split: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in ("sim", "real"):
             raise ProtocolError(f"target {self.name}: kind must be 'sim' or 'real'")
+        if self.test_split and (self.kind != "real" or self.folds):
+            raise ProtocolError(f"target {self.name}: the test split is a real target's, no folds")
         if not self.metrics or set(self.metrics) - {"kitti", "waymo"}:
             raise ProtocolError(f"target {self.name}: metrics must be kitti and/or waymo")
         if self.folds:
@@ -77,6 +82,9 @@ class Target:
                 raise ProtocolError(f"target {self.name}: folds need a real target, 0 <= fold")
             if self.frame_counts != (WHOLE_PART,):
                 raise ProtocolError(f"target {self.name}: a fold trains on its whole part")
+        elif self.test_split:
+            if len(self.frame_counts) != 1 or 0 < self.frame_counts[0] < 2:
+                raise ProtocolError(f"target {self.name}: one frame count, all (0) or >= 2")
         elif not self.frame_counts or min(self.frame_counts) < 2:
             raise ProtocolError(f"target {self.name}: frame counts must be >= 2 (one validates)")
         if self.kind == "sim" and max(self.frame_counts) > self.pool_frames:
@@ -126,6 +134,13 @@ class Protocol:
     embedding: str = "umap"
     real_eval_frames: int | None = None  # None: the whole evaluation part
     real_root: str | None = None  # a KITTI-layout root instead of the shared archive
+    #: The real protocol (``real_test``): KITTI 0005's test split instead of the shared archive
+    #: (a root holding ``training/`` and ``ImageSets/test.txt``), ...
+    real_test_root: str | None = None
+    #: ... its optimiser steps (``dadt finetune``'s default: the protocol a user gets), ...
+    real_test_steps: int = 400
+    #: ... and the resamples of the test frames behind its confidence intervals.
+    bootstrap_resamples: int = 1000
 
     def __post_init__(self) -> None:
         if not self.seeds or self.steps < 1 or self.batch_size < 1:
@@ -252,6 +267,18 @@ def full_protocol(
                 fov_only=True,
             ),
             *real_fold_targets(),
+            Target(
+                "real_kitti_test",
+                "real",
+                ("kitti",),
+                (WHOLE_PART,),
+                SIM_CLASSES,
+                sensor="hdl64",
+                pool_frames=0,
+                eval_frames=0,
+                fov_only=True,
+                test_split=True,
+            ),
         ),
         seeds=tuple(seeds),
         steps=steps,
@@ -287,8 +314,9 @@ def quick_protocol(seeds: tuple[int, ...] = (0,), steps: int = 3, batch_size: in
     targets = tuple(
         replace(t, frame_counts=(4, 8)) if t.kind == "real" else replace(t, **small)
         for t in full.targets
-        if not t.folds
+        if not t.folds and not t.test_split
     )
+    targets += tuple(replace(t, frame_counts=(8,)) for t in full.targets if t.test_split)
     targets += full.fold_targets()[:2]  # two of the folds: the plumbing, not the table
     return replace(
         full,
@@ -307,6 +335,8 @@ def quick_protocol(seeds: tuple[int, ...] = (0,), steps: int = 3, batch_size: in
         context_frames_scored=2,
         embedding="pca",
         real_eval_frames=4,
+        real_test_steps=steps,
+        bootstrap_resamples=20,
     )
 
 
@@ -355,6 +385,19 @@ def fold_split(
     near = {j for i in evaluate for j in range(i - guard, i + guard + 1)}
     finetune = [i for i in range(len(has_class)) if i not in near]
     return finetune, evaluate
+
+
+def real_test_root(protocol: Protocol) -> Path:
+    """KITTI 0005's test split root: ``protocol.real_test_root``, or the shared test archive
+    extracted once (:func:`dadt_ros.data.shared_data.kitti_0005_test_root`)."""
+    from dadt_ros.data.shared_data import kitti_0005_test_root
+
+    if protocol.real_test_root is None:
+        return kitti_0005_test_root()
+    root = Path(protocol.real_test_root)
+    if not (root / "ImageSets" / "test.txt").is_file():
+        raise FileNotFoundError(f"{root}: no ImageSets/test.txt (not the test split's root)")
+    return root
 
 
 def real_kitti_root(protocol: Protocol) -> Path:

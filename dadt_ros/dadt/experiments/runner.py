@@ -243,6 +243,11 @@ def protocol_rows(protocol: Protocol) -> list[tuple[str, str]]:
                 f"sim {t.sensor}, location shift {t.location_shift}; pool {t.pool_frames} frames "
                 f"(seed {t.pool_seed}), evaluation {t.eval_frames} frames (seed {t.eval_seed})"
             )
+        elif t.test_split:
+            where = (
+                f"real KITTI 0005 ({t.sensor}), camera view; finetunes on every shared train "
+                "frame (0-131), scored on the test split (frames 132-153) only"
+            )
         elif t.folds:
             where = (
                 f"real KITTI 0005 ({t.sensor}), camera view; fold {t.fold} of {t.folds} by time "

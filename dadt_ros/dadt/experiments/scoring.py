@@ -67,7 +67,9 @@ def evaluate_on(
         scored = score_predictions(frames, detections, metric, classes, fov_only=fov_only)
         results[metric] = {"classes": scored["classes"], "ceiling": scored["ceiling"]}
     results["summary"] = summarise(results, classes)
-    if data.target.folds:  # a fold's detections are pooled with the other folds' (pooled_score)
+    # A fold's detections are pooled with the other folds' (pooled_score); the test split's
+    # feed the bootstrap over its frames (dadt_ros.eval.bootstrap).
+    if data.target.folds or data.target.test_split:
         results["detections"] = {
             f.frame_id: detections_json(d) for f, d in zip(frames, detections, strict=True)
         }

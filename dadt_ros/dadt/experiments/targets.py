@@ -14,6 +14,7 @@ from dadt_ros.dadt.experiments.protocol import (
     block_split,
     fold_split,
     real_kitti_root,
+    real_test_root,
     sample_positions,
 )
 from dadt_ros.data.frame import LabelledFrame
@@ -94,6 +95,8 @@ def load_target(protocol: Protocol, name: str, progress: bool = True) -> TargetD
         return TargetData(
             target, pool, evaluation, {"pool": str(pool_root), "evaluation": str(eval_root)}, counts
         )
+    if target.test_split:
+        return test_split_target(protocol, target)
     root = real_kitti_root(protocol)
     if target.folds:
         dataset, finetune, evaluate = real_folds(root, target)
@@ -114,6 +117,35 @@ def load_target(protocol: Protocol, name: str, progress: bool = True) -> TargetD
         KittiFrames(dataset, finetune),
         KittiFrames(dataset, evaluate),
         {"pool": str(root), "evaluation": str(root)},
+        counts,
+    )
+
+
+def test_split_target(protocol: Protocol, target: Target) -> TargetData:
+    """The real protocol: every shared KITTI 0005 train frame to finetune on (the cells' own
+    validation part included) and the test split (frames 132-153) to score on."""
+    root, test_root = real_kitti_root(protocol), real_test_root(protocol)
+    train = KittiDataset(root, fov_only=target.fov_only)
+    test = KittiDataset(test_root, split="test", fov_only=target.fov_only)
+    overlap = set(train.frame_ids) & set(test.frame_ids)
+    if overlap:  # the two archives are disjoint; another root might not be
+        raise ProtocolError(
+            f"{len(overlap)} test frame(s) also in the train root, e.g. {min(overlap)}"
+        )
+    evaluate = list(range(len(test)))
+    if protocol.real_eval_frames is not None:
+        evaluate = evaluate[-protocol.real_eval_frames :]
+    finetune = list(range(len(train)))
+    if max(target.frame_counts) > len(finetune):
+        raise ProtocolError(
+            f"{target.name}: {max(target.frame_counts)} frames asked of {len(finetune)}"
+        )
+    counts = {"pool": label_counts(train, finetune), "evaluation": label_counts(test, evaluate)}
+    return TargetData(
+        target,
+        KittiFrames(train, finetune),
+        KittiFrames(test, evaluate),
+        {"pool": str(root), "evaluation": str(test_root)},
         counts,
     )
 
