@@ -135,6 +135,11 @@ def test_the_cli_has_one_argument_per_option_with_its_default_and_choices():
         ("--threads", "0", True),
         ("--head", "old", False),
         ("--precision", "bf16", True),
+        ("--copy-paste", "-1", False),
+        ("--copy-paste", "101", False),
+        ("--copy-paste", "6", True),
+        ("--ema", "1", False),
+        ("--ema", "0.99", True),
     ],
 )
 def test_the_cli_checks_each_range_as_the_schema_does(flag, value, accepted, capsys):
@@ -262,3 +267,8 @@ def test_experiment_cells_name_their_options_as_the_schema_and_keep_the_papers_p
     # the user's rules: the tuner's own defaults, not the paper's
     user = CellRunner.finetune_config(runner, dataclasses.replace(spec, rules="user", head="keep"))
     assert (user.head, user.checkpoint_rule, user.camera_view) == ("keep", "auto", "auto")
+    # a cell's own steps, EMA and copy-paste reach the tuner's config (the real protocol's)
+    own = CellRunner.finetune_config(
+        runner, dataclasses.replace(spec, steps=400, ema_decay=0.99, copy_paste=6)
+    )
+    assert (own.steps, own.ema_decay, own.copy_paste) == (400, 0.99, 6)

@@ -198,3 +198,143 @@ def test_teacher_height_align_shifts_only_the_teachers_cloud(pretrained, target_
     assert json.loads((tmp_path / "result.json").read_text())["teacher_z_shift"] == pytest.approx(
         0.5
     )
+
+
+# --- EMA of the weights (issue 20: the seed spread) -------------------------------------------
+
+
+def test_ema_decay_warms_up_then_holds_the_given_decay():
+    from dadt_ros.dadt.tuner import ema_decay_at
+
+    assert ema_decay_at(0.99, 1) == pytest.approx(2 / 11)  # the first update: 9/11 new weights
+    assert ema_decay_at(0.99, 90) == pytest.approx(91 / 100)
+    assert ema_decay_at(0.99, 10_000) == 0.99  # past the warm-up the decay is the given one
+    assert all(ema_decay_at(0.999, s) <= ema_decay_at(0.999, s + 1) for s in range(1, 500))
+
+
+def test_update_ema_averages_floats_and_copies_integer_buffers():
+    from dadt_ros.dadt.tuner import update_ema
+
+    torch.manual_seed(0)
+    model = torch.nn.Sequential(torch.nn.Linear(3, 2), torch.nn.BatchNorm1d(2))
+    average = copy.deepcopy(model)
+    start = {k: v.clone() for k, v in average.state_dict().items()}
+    with torch.no_grad():
+        model[0].weight.add_(1.0)
+        model[1].running_mean.fill_(4.0)
+        model[1].num_batches_tracked.fill_(7)
+    update_ema(average, model, decay=0.75)
+    state = average.state_dict()
+    expected = 0.75 * start["0.weight"] + 0.25 * model.state_dict()["0.weight"]
+    assert torch.allclose(state["0.weight"], expected)
+    assert torch.allclose(state["1.running_mean"], torch.full((2,), 0.25 * 4.0))
+    assert int(state["1.num_batches_tracked"]) == 7
+    # twice with decay d leaves d**2 of the start: (1 - d**2) of a constant target
+    update_ema(average, model, decay=0.75)
+    assert torch.allclose(
+        average.state_dict()["1.running_mean"], torch.full((2,), (1 - 0.75**2) * 4.0)
+    )
+
+
+def test_validation_and_the_kept_checkpoint_see_the_ema_weights(
+    pretrained, target_frames, tmp_path, monkeypatch
+):
+    from dadt_ros.dadt import tuner
+
+    scored: list[tuple[torch.nn.Module, dict]] = []
+    real_score = tuner.validation_score
+
+    def recording(model, frames, metric):
+        state = {k: v.clone() for k, v in model.state_dict().items()}
+        scored.append((model, state))
+        return real_score(model, frames, metric)
+
+    monkeypatch.setattr(tuner, "validation_score", recording)
+    model, meta = load_checkpoint(pretrained)
+    config = FinetuneConfig(
+        method="vanilla",
+        steps=4,
+        batch_size=2,
+        validations=2,
+        ema_decay=0.99,
+        checkpoint_rule="last",
+        seed=3,
+    )
+    result = finetune((model, meta), target_frames, config, tmp_path, progress=False)
+    student = scored[0][0]  # the start score is the student before training
+    candidates = scored[1:]
+    assert len(candidates) == len(result.history) >= 1
+    assert all(m is not student for m, _ in candidates)  # every validation scores the average
+    assert len({id(m) for m, _ in candidates}) == 1
+    kept, _ = load_checkpoint(result.checkpoint)
+    last = candidates[-1][1]
+    for key, tensor in kept.state_dict().items():
+        assert torch.equal(tensor, last[key]), key  # the checkpoint holds the scored average
+    assert any(
+        not torch.equal(student.state_dict()[k], v)
+        for k, v in last.items()
+        if v.is_floating_point()
+    )  # and the average is not the raw student's weights
+
+
+def test_without_ema_validation_scores_the_student(
+    pretrained, target_frames, tmp_path, monkeypatch
+):
+    from dadt_ros.dadt import tuner
+
+    seen = []
+    real_score = tuner.validation_score
+    monkeypatch.setattr(
+        tuner,
+        "validation_score",
+        lambda model, frames, metric: seen.append(model) or real_score(model, frames, metric),
+    )
+    model, meta = load_checkpoint(pretrained)
+    config = FinetuneConfig(method="vanilla", steps=2, batch_size=2, validations=1, seed=3)
+    finetune((model, meta), target_frames, config, tmp_path, progress=False)
+    assert len(seen) >= 2 and all(m is seen[0] for m in seen)
+
+
+# --- copy-paste from the finetuning frames (issue 20, section 4) -------------------------------
+
+
+def test_copy_paste_replaces_the_pretraining_sampler_with_the_finetunes_own():
+    from dadt_ros.dadt.tuner import copy_paste_augment
+
+    source = {"flip_y": True, "gt_sampling": {"Car": 8, "Pedestrian": 4}}
+    assert copy_paste_augment(source, 0, ("Car", "Cyclist")) == {"flip_y": True}
+    assert copy_paste_augment(source, 6, ("Car", "Cyclist")) == {
+        "flip_y": True,
+        "gt_sampling": {"Car": 6, "Cyclist": 6},
+    }
+    assert source["gt_sampling"] == {"Car": 8, "Pedestrian": 4}  # the checkpoint's is untouched
+
+
+def test_copy_paste_samples_objects_of_the_finetuning_frames(
+    pretrained, target_frames, tmp_path, monkeypatch
+):
+    from dadt_ros.dadt import tuner
+
+    made = []
+
+    class Recording(DetectionDataset):
+        def __post_init__(self):
+            super().__post_init__()
+            made.append(self)
+
+    monkeypatch.setattr(tuner, "DetectionDataset", Recording)
+    model, meta = load_checkpoint(pretrained)
+    for copy_paste in (0, 4):
+        config = FinetuneConfig(
+            method="vanilla", steps=1, batch_size=2, validations=1, copy_paste=copy_paste, seed=0
+        )
+        finetune((model, meta), target_frames, config, tmp_path / str(copy_paste), progress=False)
+    off, on = made
+    assert off.sampler is None
+    assert on.sampler is not None and len(on.sampler) > 0
+    assert on.sampler.per_class == [4] * len(model.class_names)
+    # every sampled object is a labelled box of a frame the run trains on (not a validation one)
+    train_boxes = np.concatenate([f.boxes for f in on.frames])
+    for pool in on.sampler.objects:
+        for obj in pool:
+            assert np.isclose(train_boxes, obj.box).all(axis=1).any()

@@ -71,3 +71,30 @@ def test_ground_truth_sampler_pastes_without_overlap():
     # every pasted object brought its points along
     counts = points_in_boxes(points, pasted).sum(axis=0)
     assert (counts >= sampler.min_points).all()
+
+
+def test_pasting_removes_the_scene_points_inside_a_pasted_box():
+    # OpenPCDet's gt-sampling rule: a pasted box holds its own points only, none of the scene's.
+    frames = synthetic_frames(4, seed=3)
+    sampler = GroundTruthSampler.from_frames(
+        frames[1:], ("Car", "Pedestrian", "Cyclist"), [8, 0, 0]
+    )
+    target = frames[0]
+    labels = np.array([["Car", "Pedestrian", "Cyclist"].index(n) for n in target.names])
+    # clutter everywhere, so that every pasted box lands on scene points
+    rng = np.random.default_rng(0)
+    high = np.abs(np.stack([o.box[:3] for o in sampler.objects[0]])).max(axis=0) + 3
+    clutter = rng.uniform(-high, high, size=(20000, 3)).astype(np.float32)
+    scene = np.concatenate(
+        [target.points, np.hstack([clutter, np.zeros((len(clutter), 1), np.float32)])]
+    )
+    before = points_in_boxes(scene, np.stack([o.box for o in sampler.objects[0]])).sum()
+    assert before > 0
+    points, boxes, _ = sampler.paste(
+        scene, target.boxes, labels, np.zeros((0, 7)), np.random.default_rng(1)
+    )
+    pasted = boxes[len(target.boxes) :]
+    assert len(pasted)
+    own = {tuple(np.round(o.box, 5)): len(o.points) for pool in sampler.objects for o in pool}
+    inside = points_in_boxes(points, pasted).sum(axis=0)
+    assert inside.tolist() == [own[tuple(np.round(b, 5))] for b in pasted]
