@@ -56,12 +56,16 @@ def worker(mode: str, seconds: float, frame: str, backend: str) -> dict[str, obj
     points = read_kitti_bin(frame)
     for _ in range(3):
         detector.predict([points])
+    import torch
+
     times: list[float] = []
+    used: dict[int, int] = {}  # threads -> frames run with that many
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         start = time.perf_counter()
         detector.predict([points])
         times.append((time.perf_counter() - start) * 1000.0)
+        used[torch.get_num_threads()] = used.get(torch.get_num_threads(), 0) + 1
     governor = current_governor()
     return {
         "mode": mode,
@@ -71,6 +75,7 @@ def worker(mode: str, seconds: float, frame: str, backend: str) -> dict[str, obj
         "min_ms": min(times),
         "engine": plan.summary(),
         "governor": governor.decision.reason if governor else None,
+        "frames_by_threads": {str(k): v for k, v in sorted(used.items())},
     }
 
 
@@ -106,6 +111,8 @@ def start_load(load: str, workdir: Path) -> list[subprocess.Popen[bytes]]:
             command, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
         )
         time.sleep(20.0)  # past start-up and the first steps
+        if process.poll() is not None:
+            raise RuntimeError(f"the finetune load exited ({process.returncode}): {command}")
         return [process]
     raise ValueError(f"unknown load {load!r}")
 
@@ -169,7 +176,8 @@ def main() -> int:
                 print(
                     f"{load:9s} threads {mode:5s} p50 {cell['p50_ms']:7.0f} ms  "
                     f"p95 {cell['p95_ms']:7.0f}  min {cell['min_ms']:5.0f}  "
-                    f"frames {cell['frames']:4d}  {cell['governor'] or ''}",
+                    f"frames {cell['frames']:4d}  by threads {cell['frames_by_threads']}  "
+                    f"{cell['governor'] or ''}",
                     flush=True,
                 )
     quiet = {c["mode"]: c["p50_ms"] for c in cells if c["load"] == "quiet"}
