@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
+from dadt_ros.sim.cache import SimRecipe, ensure_simulated
 
 
 @dataclass(frozen=True)
@@ -140,7 +140,7 @@ def card_markdown(summary: dict[str, Any], domains: dict[str, Any]) -> str:
 
 def mounting_note(sensor: str) -> list[str]:
     """How high the training sensor sat, and how to serve the model from another height."""
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     height = PROFILES[sensor].mount_height
     return [

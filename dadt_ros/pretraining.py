@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
+from dadt_ros.sim.cache import SimRecipe, ensure_simulated
 
 
 @dataclass

@@ -36,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="kitti",
         help="kitti: 3D and BEV AP R40 per difficulty; waymo: LEVEL_1 3D AP and APH",
     )
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     teacher = parser.add_mutually_exclusive_group()
     teacher.add_argument(
@@ -241,7 +241,7 @@ def _run_model(args: argparse.Namespace) -> int:
     from dadt_ros.eval.runner import PointDetector, predict_and_score
     from dadt_ros.models.pretrained import default_checkpoint_path
     from dadt_ros.models.serving import load_for_serving
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     frames = load_frames(args.data, split=args.split, frame_range=args.frames)
     if args.intensity is not None:

@@ -21,7 +21,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "and write the kept points as a KITTI float32 .bin.",
     )
     parser.add_argument("file", type=Path, help="KITTI .bin or nuScenes .pcd.bin point file")
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     keep = parser.add_mutually_exclusive_group(required=True)
     keep.add_argument("--beams", type=int, help="number of beams to keep, evenly spaced")
@@ -51,7 +51,7 @@ def handler(args: argparse.Namespace) -> int:
     from dadt_ros.beams import pseudo_low_beam
     from dadt_ros.beams.scanfile import read_scan
     from dadt_ros.data.pointfiles import write_kitti_bin
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     points, _, _ = read_scan(args.file, args.format)
     start = time.perf_counter()

@@ -7,7 +7,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from dadt_ros.sim.profiles import PROFILES
+from dadt_ros.sensors import PROFILES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

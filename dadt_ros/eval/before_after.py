@@ -1,5 +1,5 @@
 """The AP of models before and after an adaptation on named held-out frames: the score the
-adaptation gate validates with (:func:`dadt_ros.dadt.tuner.validation_score`)."""
+adaptation gate validates with (:func:`dadt_ros.eval.runner.mean_class_ap`)."""
 
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ def held_out_scores(
 ) -> list[ModelScore]:
     """``(label, version, checkpoint)`` each scored on the labelled frames of ``held_out``
     (mean over classes: KITTI moderate 3D AP R40, or Waymo LEVEL_1 AP)."""
-    from dadt_ros.dadt.tuner import validation_score
+    from dadt_ros.eval.runner import mean_class_ap
     from dadt_ros.models.checkpoint import load_checkpoint
 
     frames = held_out.labelled().frames
@@ -47,5 +47,5 @@ def held_out_scores(
     scores = []
     for label, version, path in models:
         model, _ = load_checkpoint(path)
-        scores.append(ModelScore(label, version, path, validation_score(model, frames, metric)))
+        scores.append(ModelScore(label, version, path, mean_class_ap(model, frames, metric)))
     return scores

@@ -8,6 +8,8 @@ import time
 from collections.abc import Iterable, Iterator, Sequence
 from typing import Any, Protocol
 
+import numpy as np
+
 from dadt_ros.boxes import CLASS_NAMES
 from dadt_ros.data.frame import Detections, LabelledFrame
 from dadt_ros.data.kitti import DEFAULT_IMAGE_SIZE, KittiCalib
@@ -155,6 +157,19 @@ def evaluate_model(
         progress=progress,
     )
     return result
+
+
+def mean_class_ap(model: PointDetector, frames: Sequence[LabelledFrame], metric: str) -> float:
+    """The one-number score of a model on labelled frames, as the adaptation gate and the tuner
+    validate: the mean over classes with ground truth of the moderate 3D AP R40 (KITTI) or the
+    LEVEL_1 AP (Waymo); 0 when no class has any."""
+    result = evaluate_model(model, list(frames), metric=metric, progress=False)
+    values = []
+    for per_class in result["classes"].values():
+        value = per_class["3d_r40"]["moderate"] if metric == "kitti" else per_class["ap_l1"]
+        if value is not None:
+            values.append(value)
+    return float(np.mean(values)) if values else 0.0
 
 
 def predict_and_score(

@@ -75,7 +75,7 @@ from dadt_ros.runtime.model_holder import (
     ModelHolder,
     SwapRecord,
 )
-from dadt_ros.sim.profiles import PROFILES
+from dadt_ros.sensors import PROFILES
 
 NODE_NAME = "dadt_inference"
 # Relative names: they resolve in the node's namespace (__ns:=/robot1 gives /robot1/points) and

@@ -5,15 +5,16 @@
 :mod:`dadt_ros.sim.kitti_writer` stores them in the KITTI object layout. See docs/simulator.md.
 """
 
+from dadt_ros.sensors import PROFILES, SensorError, SensorProfile, get_profile
 from dadt_ros.sim.engine import scan_snapshot, simulate
 from dadt_ros.sim.errors import SimulatorError
-from dadt_ros.sim.profiles import PROFILES, SensorProfile, get_profile
 from dadt_ros.sim.scene import resolve_location_shift
 from dadt_ros.sim.street import SceneConfig
 
 __all__ = [
     "PROFILES",
     "SceneConfig",
+    "SensorError",
     "SensorProfile",
     "SimulatorError",
     "get_profile",

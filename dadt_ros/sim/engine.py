@@ -7,9 +7,9 @@ from collections.abc import Iterator
 import numpy as np
 
 from dadt_ros.data.frame import LabelledFrame
+from dadt_ros.sensors import SensorProfile, get_profile
 from dadt_ros.sim.errors import SimulatorError
 from dadt_ros.sim.labels import count_points_by_rays, difficulty_levels, occlusion_levels
-from dadt_ros.sim.profiles import SensorProfile, get_profile
 from dadt_ros.sim.raycast import RayGrid, cast
 from dadt_ros.sim.scene import Snapshot, resolve_location_shift
 from dadt_ros.sim.street import SceneConfig, generate_scene

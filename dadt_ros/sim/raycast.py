@@ -6,7 +6,7 @@ per-ray Python loops, no all-rays-by-all-primitives products). The pairs are int
 batch per shape kind, the nearest hit per ray wins (this is what makes objects occlude each
 other), and the road surface is intersected in closed form for every ray.
 
-Returns follow the model of :mod:`dadt_ros.sim.profiles`: a hit of reflectivity ``rho`` at incidence
+Returns follow the model of :mod:`dadt_ros.sensors`: a hit of reflectivity ``rho`` at incidence
 ``theta`` and range ``r`` returns when ``rho * cos(theta)**k / r**2`` clears the sensor's threshold
 (with log-normal jitter so the cut-off is soft), survives random dropout (profile base rate plus the
 material's own, e.g. glass and foliage), and gets Gaussian range noise. Intensity is
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dadt_ros.sim.profiles import SensorProfile
+from dadt_ros.sensors import SensorProfile
 from dadt_ros.sim.scene import KINDS, GroundModel, PartTable, Snapshot
 
 TWO_PI = 2.0 * np.pi

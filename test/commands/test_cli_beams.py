@@ -148,7 +148,7 @@ def test_plbg_on_a_real_kitti_frame(
 def test_plbg_matched_to_a_source_sensor_on_a_real_kitti_frame(
     kitti_0005: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     source = kitti_0005 / "training" / "velodyne" / "000042.bin"
     target = tmp_path / "matched.bin"

@@ -239,7 +239,7 @@ def hdl64_root(tmp_path_factory):
 
 
 def test_low_beam_frames_keep_labels_and_a_subset_of_the_points(hdl64_root):
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     frames = list(load_frames(hdl64_root))
     low = list(low_beam_frames(frames, source_elevations_deg=PROFILES["pandar40"].elevations_deg))

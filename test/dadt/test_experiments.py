@@ -26,10 +26,10 @@ from dadt_ros.dadt.experiments.runner import ORDER, run_experiments, write_repor
 from dadt_ros.dadt.experiments.studies.lambdas import plan as plan_lambdas
 from dadt_ros.dadt.experiments.studies.table1 import plan as plan_table1
 from dadt_ros.dadt.experiments.targets import real_split
-from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
 from dadt_ros.models.checkpoint import save_checkpoint
 from dadt_ros.models.detector import build_detector
 from dadt_ros.sim import get_profile
+from dadt_ros.sim.cache import SimRecipe, ensure_simulated
 from dadt_ros.train.synthetic import tiny_model_config
 
 

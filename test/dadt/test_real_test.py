@@ -15,9 +15,9 @@ from dadt_ros.dadt.experiments.protocol import ProtocolError, Target, quick_prot
 from dadt_ros.dadt.experiments.runner import run_experiments
 from dadt_ros.dadt.experiments.studies import real_test
 from dadt_ros.dadt.experiments.targets import load_target
-from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
 from dadt_ros.models.checkpoint import save_checkpoint
 from dadt_ros.models.detector import build_detector
+from dadt_ros.sim.cache import SimRecipe, ensure_simulated
 from dadt_ros.train.synthetic import tiny_model_config
 
 

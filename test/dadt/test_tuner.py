@@ -108,7 +108,7 @@ def test_ema_run_validates_the_average_and_moves_off_the_start(pretrained, targe
 
 
 def test_match_plbg_uses_the_source_sensors_elevations(target_frames):
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     match = FinetuneConfig(method="dadt", plbg_select="match")
     assert source_elevations(match, "vlp16") == PROFILES["vlp16"].elevations_deg
@@ -137,7 +137,7 @@ def test_match_plbg_uses_the_source_sensors_elevations(target_frames):
 
 def test_teacher_height_align_shifts_only_the_teachers_cloud(pretrained, target_frames, tmp_path):
     from dadt_ros.dadt.tuner import teacher_z_shift
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     frames = target_frames[:2]
     off = FinetuneConfig(method="dadt", teacher_height="off")

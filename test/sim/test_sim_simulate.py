@@ -3,7 +3,7 @@ import pytest
 
 from dadt_ros.boxes import count_points_in_boxes
 from dadt_ros.data.frame import LabelledFrame
-from dadt_ros.sim import SimulatorError, get_profile, simulate
+from dadt_ros.sim import SensorError, SimulatorError, get_profile, simulate
 from dadt_ros.sim.labels import difficulty_levels, occlusion_levels
 
 
@@ -100,7 +100,7 @@ def test_bad_arguments_raise_one_clear_error():
         simulate("hdl64", 1, 0, fov_deg=0.0)
     with pytest.raises(SimulatorError, match="mount_height"):
         simulate("hdl64", 1, 0, mount_height=9.0)
-    with pytest.raises(SimulatorError, match="unknown sensor"):
+    with pytest.raises(SensorError, match="unknown sensor"):
         simulate("lidar9000", 1, 0)
 
 

@@ -34,7 +34,7 @@ def ensure_simulated(
     """The folder holding ``recipe``'s frames in the KITTI layout, simulating them if needed."""
     from tqdm import tqdm
 
-    from dadt_ros.sim import simulate
+    from dadt_ros.sim.engine import simulate
     from dadt_ros.sim.kitti_writer import KittiWriter
 
     folder = Path(root) if root is not None else cache_dir() / "sim" / recipe.name

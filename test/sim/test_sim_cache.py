@@ -1,7 +1,7 @@
 import json
 
 from dadt_ros.data.kitti import KittiDataset
-from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
+from dadt_ros.sim.cache import SimRecipe, ensure_simulated
 
 
 def test_simulated_dataset_is_made_once_and_remade_when_the_recipe_changes(tmp_path):

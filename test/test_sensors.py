@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
 
-from dadt_ros.sim import PROFILES, SimulatorError, get_profile
-from dadt_ros.sim.profiles import HDL64, SensorProfile
+from dadt_ros.sensors import HDL64, PROFILES, SensorError, SensorProfile, get_profile
 
-# name -> (beams, lowest elevation, highest elevation) from the specifications cited in profiles.py
+# name -> (beams, lowest elevation, highest elevation) from the specifications cited in dadt_ros/sensors.py
 EXPECTED = {
     "hdl64": (64, -24.33, 2.0),
     "pandar40": (40, -25.0, 15.0),
@@ -51,12 +50,12 @@ def test_waymo_inclinations_are_not_uniform():
 
 
 def test_unknown_sensor_is_a_clear_error():
-    with pytest.raises(SimulatorError, match="unknown sensor 'hdl65'.*hdl64"):
+    with pytest.raises(SensorError, match="unknown sensor 'hdl65'.*hdl64"):
         get_profile("hdl65")
 
 
 def test_profile_rejects_unsorted_elevations():
-    with pytest.raises(SimulatorError, match="ascending"):
+    with pytest.raises(SensorError, match="ascending"):
         SensorProfile(
             name="bad", description="", source="", elevations_deg=(1.0, 0.0), azimuth_steps=100,
             rotation_hz=10.0, max_range=100.0, reference_range=50.0, reference_reflectivity=0.1,
