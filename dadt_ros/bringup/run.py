@@ -305,7 +305,11 @@ class Bringup:
         """The frames the adaptation gate validated on (named in its buffer), or with
         ``--no-adapt`` the bag's frames the same rule would hold out."""
         from dadt_ros.eval.before_after import HeldOut
-        from dadt_ros.runtime.adaptation import AdaptationBuffer, is_held_out, split_ring_column
+        from dadt_ros.runtime.adaptation.held_out import (
+            AdaptationBuffer,
+            is_held_out,
+            split_ring_column,
+        )
 
         buffer_dir = self.work_dir / "buffer"
         if self.options.adapt and buffer_dir.is_dir():
@@ -324,7 +328,7 @@ class Bringup:
         """Every frame of ``--test-bag``: no node received them."""
         from dadt_ros.data.bags import read_bag
         from dadt_ros.eval.before_after import HeldOut
-        from dadt_ros.runtime.adaptation import split_ring_column
+        from dadt_ros.runtime.adaptation.held_out import split_ring_column
 
         assert self.options.test_bag is not None
         frames = [split_ring_column(f) for f in read_bag(self.options.test_bag)]

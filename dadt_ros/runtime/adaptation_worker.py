@@ -1,4 +1,4 @@
-"""The training worker of :mod:`dadt_ros.runtime.adaptation`: ``python -m
+"""The training worker of :mod:`dadt_ros.runtime.adaptation.manager`: ``python -m
 dadt_ros.runtime.adaptation_worker JOB.json`` trains as the job file says and writes
 ``outcome.json`` beside it.
 
@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from dadt_ros.data.frame import LabelledFrame
-from dadt_ros.runtime.adaptation import OUTCOME_FILE, file_sha256, read_frames, write_json
+from dadt_ros.runtime.adaptation.files import OUTCOME_FILE, file_sha256, write_json
+from dadt_ros.runtime.adaptation.held_out import read_frames
 
 
 def checkpoint_score(checkpoint: str | Path, frames: Sequence[LabelledFrame], metric: str) -> float:

@@ -68,7 +68,7 @@ def adaptation_argv(checkpoint: Path, buffer_dir: Path, *params: str) -> list[st
         "batch_size:=2",
         "validations:=1",
         "source_beams:=32",
-        "worker_nice:=0",  # niceness is tested in test_adaptation.py; here, speed on busy CI
+        "worker_nice:=0",  # niceness is tested in test/runtime/adaptation/; here, speed on busy CI
         *params,
     ]
     args = ["--ros-args", "--params-file", str(PARAMS)]

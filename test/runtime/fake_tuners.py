@@ -1,5 +1,6 @@
 """Stand-ins for :func:`dadt_ros.dadt.tuner.finetune` and the base-model scorer, imported by the
-adaptation worker process in ``test_adaptation.py`` (by ``module:function`` name).
+adaptation worker process in ``adaptation/test_adaptation_manager.py`` (by ``module:function``
+name).
 
 Each writes a trainer-style ``log.csv`` (the manager reads progress and grad norms from it) and
 returns a result whose checkpoint is a copy of the initial one.

@@ -1,26 +1,10 @@
-"""Online adaptation without ROS: training runs in a worker process, and the gate that decides
-whether their weights are published.
-
-A run trains on a snapshot of the :class:`AdaptationBuffer` (hard links to the frames' files, so
-frames evicted meanwhile stay readable) in a child process (:mod:`adaptation_worker
-<dadt_ros.runtime.adaptation_worker>`) that limits its threads, lowers its priority and dies with
-its parent, so the node's callbacks never wait for it and a detector on the same cores keeps its
-rate. The parent watches the trainer's ``log.csv`` for progress and exploding gradient norms, and
-applies :func:`validation_gate` to what the worker reports.
-
-Held-out frames are chosen by buffer sequence number, not per run, so a frame that validated one
-run is never trained on by a later one, and a new model and its parent are compared on the same
-frames. The manager keeps its state (run counter, published chain, counts) in ``state.json`` so a
-node restarted after kill -9 carries on where it was.
-"""
+"""The run manager: starts a training run in a worker process on a snapshot of the buffer,
+watches its log, applies the gate to what it reports, and keeps the published chain and counts
+in ``state.json`` so a node restarted after kill -9 carries on where it was."""
 
 from __future__ import annotations
 
-import csv
-import hashlib
-import io
 import json
-import math
 import os
 import shutil
 import signal
@@ -28,262 +12,35 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from dadt_ros.compute.threads import resolve_threads, worker_threads
+from dadt_ros.runtime.adaptation.config import AdaptationConfig, AdaptationError
+from dadt_ros.runtime.adaptation.files import (
+    JOB_FILE,
+    OUTCOME_FILE,
+    STATE_FILE,
+    WORKER_LOG,
+    checkpoint_problem,
+    file_sha256,
+    log_tail,
+    write_json,
+)
+from dadt_ros.runtime.adaptation.gate import validation_gate
+from dadt_ros.runtime.adaptation.held_out import AdaptationBuffer
+from dadt_ros.runtime.adaptation.training_log import TrainingLog, read_training_log
 
-from dadt_ros.compute.threads import WORKER_NICE, resolve_threads, worker_threads
-from dadt_ros.dadt.options import BY_NAME, FinetuneOptions, from_node_values
-from dadt_ros.data.frame import LabelledFrame
-from dadt_ros.runtime.frame_buffer import FrameBuffer
-
+#: The worker imports these by name (``module:function``): the node process never loads torch.
+#: test/test_layers.py counts such a string as an import of its module.
 TUNER = "dadt_ros.dadt.tuner:finetune"
 SCORER = "dadt_ros.runtime.adaptation_worker:checkpoint_score"
-STATE_FILE = "state.json"
-JOB_FILE = "job.json"
-OUTCOME_FILE = "outcome.json"
-VALIDATIONS_FILE = "validations.jsonl"  # dadt.tuner's, named here too: that module needs torch
-WORKER_LOG = "worker.log"
 HISTORY = 20
-GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
 #: Outcome statuses; only "accepted" runs are published.
 STATUSES: tuple[str, ...] = ("accepted", "rejected", "diverged", "failed", "interrupted")
-
-
-class AdaptationError(ValueError):
-    """Settings a run cannot use, or a run that cannot start (busy, too few frames)."""
-
-
-# --------------------------------------------------------------------------------- settings
-
-
-@dataclass
-class AdaptationConfig(FinetuneOptions):
-    """How runs train (the finetuning options of :mod:`dadt_ros.dadt.options`, with the node's
-    defaults) and how they are judged and run. AP values are in the evaluator's 0..100 points."""
-
-    steps: int = BY_NAME["steps"].default_on_node
-    validations: int = BY_NAME["validations"].default_on_node
-    tolerance_ap: float = 1.0
-    max_grad_norm: float = 1e6  # a logged (pre-clipping) norm above this stops the run; 0: off
-    worker_threads: int = 0  # 0: the cores inference leaves (compute.threads.worker_threads)
-    worker_nice: int = WORKER_NICE
-    min_frames: int = 5
-
-    def __post_init__(self) -> None:
-        problems = self.problems()
-        if not self.val_fraction > 0.0:  # the gate compares models on the held-out frames
-            problems.append(f"val_fraction must be > 0, got {self.val_fraction}")
-        if self.worker_threads < 0:
-            problems.append(f"worker_threads must be >= 0 (0: auto), got {self.worker_threads}")
-        if self.min_frames < 2:
-            problems.append(
-                f"min_frames must be >= 2 (one to train, one to validate), got {self.min_frames}"
-            )
-        if not self.tolerance_ap >= 0 or not self.max_grad_norm >= 0:
-            problems.append("tolerance_ap and max_grad_norm must be >= 0")
-        if not 0 <= self.worker_nice <= 19:
-            problems.append(f"worker_nice must be 0..19, got {self.worker_nice}")
-        if problems:
-            raise AdaptationError("; ".join(problems))
-
-    @classmethod
-    def from_parameters(cls, values: dict[str, Any]) -> AdaptationConfig:
-        """From the node's parameter values (other keys ignored; ``ros_unset`` means None)."""
-        own = {name: values[name] for name in cls.__dataclass_fields__ if name in values}
-        return cls(**{**own, **from_node_values(values)})
-
-    def finetune_options(self) -> dict[str, Any]:
-        """Keyword arguments of :class:`dadt_ros.dadt.tuner.FinetuneConfig`: the options, with
-        the worker's threads (0: decided at run time, as the worker does)."""
-        return {**self.options(), "threads": self.worker_threads}
-
-
-# ----------------------------------------------------------------------------- the gate
-
-
-@dataclass(frozen=True)
-class GateDecision:
-    accepted: bool
-    reason: str
-
-
-def validation_gate(
-    val_ap: float, base_ap: float, tolerance_ap: float, val_objects: int
-) -> GateDecision:
-    """Publish only weights that are not worse than the model they would replace, on the same
-    held-out frames, by more than ``tolerance_ap`` points, and only if there was something to
-    score them on."""
-    if val_objects <= 0:
-        return GateDecision(False, "the held-out frames have no labelled objects to validate on")
-    if not math.isfinite(val_ap):
-        return GateDecision(False, f"validation AP is {val_ap}")
-    verdict = f"validation AP {val_ap:.2f} vs {base_ap:.2f} of the current model"
-    if val_ap >= base_ap - tolerance_ap:
-        return GateDecision(True, f"{verdict} (tolerance {tolerance_ap:g})")
-    return GateDecision(False, f"{verdict}: worse by more than {tolerance_ap:g}")
-
-
-def is_held_out(seq: int, val_fraction: float) -> bool:
-    """Whether buffer frame ``seq`` is a validation frame. The golden-ratio sequence spreads the
-    held-out frames evenly (any window of n frames holds about ``val_fraction * n``) and a
-    frame's part never changes as the buffer grows."""
-    return ((seq + 1) * GOLDEN) % 1.0 < val_fraction
-
-
-# ------------------------------------------------------------------- frames and the buffer
-
-
-def with_ring_column(frame: LabelledFrame) -> LabelledFrame:
-    """The frame with its ring as a 5th point column (the buffer stores points, not rings)."""
-    if frame.ring is None:
-        return frame
-    points = np.hstack([frame.points[:, :4], frame.ring.astype(np.float32)[:, None]])
-    return LabelledFrame(
-        frame_id=frame.frame_id,
-        points=points,
-        boxes=frame.boxes,
-        names=frame.names,
-        difficulty=frame.difficulty,
-        stamp_ns=frame.stamp_ns,
-        meta=dict(frame.meta),
-    )
-
-
-def split_ring_column(frame: LabelledFrame) -> LabelledFrame:
-    """Undo :func:`with_ring_column` (float32 holds beam indices exactly)."""
-    if frame.points.shape[1] < 5:
-        return frame
-    frame.ring = frame.points[:, 4].astype(np.int64)
-    frame.points = np.ascontiguousarray(frame.points[:, :4])
-    return frame
-
-
-def read_frames(directory: str | Path) -> list[LabelledFrame]:
-    """The frames of a buffer directory, rings restored."""
-    buffer = FrameBuffer(directory, capacity=10**9)
-    return [split_ring_column(f) for f in buffer.frames()]
-
-
-class AdaptationBuffer(FrameBuffer):
-    """A :class:`FrameBuffer` that can hand a training run a consistent snapshot of itself."""
-
-    def snapshot(self, dest: str | Path, val_fraction: float) -> tuple[int, int]:
-        """Hard-link the buffered frames into ``dest/train`` and ``dest/val`` (held-out by
-        :func:`is_held_out`), each a buffer directory of its own. Returns both counts."""
-        dest = Path(dest)
-        parts = {"train": dest / "train", "val": dest / "val"}
-        with self._lock:  # add() holds it too, so no frame is evicted mid-snapshot
-            entries = list(self._entries)
-            chosen: dict[str, list[dict]] = {"train": [], "val": []}
-            for entry in entries:
-                chosen["val" if is_held_out(entry["seq"], val_fraction) else "train"].append(entry)
-            for name, folder in parts.items():
-                folder.mkdir(parents=True, exist_ok=True)
-                for entry in chosen[name]:
-                    _link_or_copy(self.directory / entry["file"], folder / entry["file"])
-                lines = "".join(json.dumps(entry) + "\n" for entry in chosen[name])
-                (folder / self.INDEX).write_text(lines, encoding="utf-8")
-        return len(chosen["train"]), len(chosen["val"])
-
-    def held_out_frames(self, val_fraction: float) -> list[LabelledFrame]:
-        """The buffered validation frames (rings restored), oldest first."""
-        with self._lock:
-            entries = [e for e in self._entries if is_held_out(e["seq"], val_fraction)]
-        return [split_ring_column(self._read(e)) for e in entries]
-
-
-def _link_or_copy(source: Path, target: Path) -> None:
-    try:
-        os.link(source, target)
-    except OSError:
-        shutil.copyfile(source, target)  # another filesystem, or one without hard links
-
-
-def label_problem(boxes: np.ndarray, names: Sequence[str], frame_id: str) -> str | None:
-    """Why a label array cannot train a detector (a short key), or None when it can."""
-    if not frame_id:
-        return "unknown_frame"
-    if len(boxes) and not np.isfinite(boxes).all():
-        return "non_finite_box"
-    # KITTI's DontCare regions are 2D only: they arrive with a zero-size 3D box, and are fine.
-    sized = np.array([str(name) != "DontCare" for name in names], dtype=bool)
-    if len(boxes) and (boxes[sized, 3:6] <= 0).any():
-        return "non_positive_size"
-    if any(not str(name).strip() for name in names):
-        return "empty_class"
-    return None
-
-
-# ------------------------------------------------------------------------- training log
-
-
-@dataclass
-class TrainingLog:
-    """What a run's trainer log says so far."""
-
-    steps: int = 0
-    max_grad_norm: float = 0.0
-    exploded: tuple[int, float] | None = None  # (step, grad_norm) of the first bad step
-    loss: float | None = None  # at the last logged step
-    val_ap: float | None = None  # of the last validation during the run
-
-
-def read_training_log(run_dir: Path, limit: float) -> TrainingLog:
-    """Steps done and the first step whose grad_norm is non-finite or above ``limit`` (0: no
-    limit) in the newest ``log.csv`` under ``run_dir`` (an incomplete last row is skipped)."""
-    logs = sorted(run_dir.rglob("log.csv"), key=lambda p: p.stat().st_mtime)
-    out = TrainingLog()
-    out.val_ap = _last_validation(run_dir)
-    if not logs:
-        return out
-    text = logs[-1].read_text(encoding="utf-8", errors="replace")
-    complete = text[: text.rfind("\n") + 1]  # the trainer may be writing the last row
-    for row in csv.DictReader(io.StringIO(complete)):
-        if row.get("kind") != "step":
-            continue
-        try:
-            step = int(row["step"])
-            cell = row.get("grad_norm")
-            norm = float(cell) if cell else None
-        except (TypeError, ValueError, KeyError):
-            continue
-        out.steps = max(out.steps, step)
-        loss = _float_or_none(row.get("loss"))
-        out.loss = loss if loss is not None else out.loss
-        if norm is None:
-            continue
-        if math.isfinite(norm):
-            out.max_grad_norm = max(out.max_grad_norm, norm)
-        bad = not math.isfinite(norm) or (limit > 0 and norm > limit)
-        if bad and out.exploded is None:
-            out.exploded = (step, norm)
-    return out
-
-
-def _float_or_none(cell: str | None) -> float | None:
-    try:
-        return float(cell) if cell else None
-    except ValueError:
-        return None
-
-
-def _last_validation(run_dir: Path) -> float | None:
-    """The score of the newest complete line of the tuner's ``validations.jsonl``."""
-    for path in run_dir.rglob(VALIDATIONS_FILE):
-        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
-        for line in reversed(lines):
-            try:
-                return float(json.loads(line)["val_score"])
-            except (ValueError, KeyError, TypeError):
-                continue
-    return None
-
-
-# -------------------------------------------------------------------------- the manager
 
 
 @dataclass
@@ -331,24 +88,6 @@ class _Run:
     process: subprocess.Popen | None = None
     log: TrainingLog = field(default_factory=TrainingLog)
     stop_reason: tuple[str, str] | None = None  # (status, reason) when the parent ends it
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as file:
-        for block in iter(lambda: file.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def write_json(path: Path, value: Any) -> None:
-    """Atomic and durable: a kill -9 leaves the old file or the new one."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", encoding="utf-8") as file:
-        json.dump(value, file, indent=1)
-        file.flush()
-        os.fsync(file.fileno())
-    os.replace(tmp, path)
 
 
 class AdaptationManager:
@@ -680,7 +419,7 @@ class AdaptationManager:
         # A worker that did not exit 0 (killed, out of memory, crashed) is not trusted, even if
         # it left a result: whatever it wrote last may be incomplete.
         if process.returncode != 0 or not outcome_path.exists():
-            tail = _tail(run.directory / WORKER_LOG)
+            tail = log_tail(run.directory / WORKER_LOG)
             return RunOutcome(
                 run.run, run.version, "failed", f"{_exit_reason(process.returncode)}: {tail}"
             )
@@ -714,7 +453,7 @@ class AdaptationManager:
         outcome.reason = decision.reason
         if decision.accepted:
             checkpoint = Path(result["checkpoint"])
-            problem = _checkpoint_problem(checkpoint, result.get("checkpoint_sha256"))
+            problem = checkpoint_problem(checkpoint, result.get("checkpoint_sha256"))
             if problem is not None:
                 outcome.status, outcome.reason = "failed", problem
                 return outcome
@@ -737,22 +476,6 @@ def _exit_reason(code: int | None) -> str:
     return f"worker exited with code {code} and no result"
 
 
-def _checkpoint_problem(path: Path, expected_sha256: str | None) -> str | None:
-    """Why the worker's checkpoint must not be published (missing, or not the bytes the worker
-    reported), or None."""
-    if not path.is_file():
-        return f"the worker's checkpoint {path.name} is missing"
-    if not expected_sha256:
-        return "the worker did not report its checkpoint's sha256"
-    actual = file_sha256(path)
-    if actual != expected_sha256:
-        return (
-            f"the worker's checkpoint has sha256 {actual[:12]}..., it reported "
-            f"{expected_sha256[:12]}... (changed or half-written)"
-        )
-    return None
-
-
 def _end(process: subprocess.Popen, grace_s: float = 5.0) -> None:
     if process.poll() is None:
         process.terminate()
@@ -761,11 +484,3 @@ def _end(process: subprocess.Popen, grace_s: float = 5.0) -> None:
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait(grace_s)
-
-
-def _tail(path: Path, lines: int = 3) -> str:
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace").strip().splitlines()
-    except OSError:
-        return "(no worker log)"
-    return " | ".join(text[-lines:]) or "(empty worker log)"

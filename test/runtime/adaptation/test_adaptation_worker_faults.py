@@ -9,10 +9,11 @@ import signal
 from pathlib import Path
 
 import pytest
-import test_adaptation
-from test_adaptation import WAIT_S, _wait_for, filled_buffer, manager, run_once
+import test_adaptation_manager
+from adaptation_frames import filled_buffer
+from test_adaptation_manager import WAIT_S, _wait_for, manager, run_once
 
-base_checkpoint = test_adaptation.base_checkpoint  # the fixture, shared
+base_checkpoint = test_adaptation_manager.base_checkpoint  # the fixture, shared
 
 
 def _assert_nothing_published_and_recovers(adapt, finished, buffer, state_dir: Path, frames: int):

@@ -1,37 +1,27 @@
-"""The adaptation manager without ROS: the validation gate, held-out frames, the buffer snapshot,
-and whole runs in a worker process with the stand-in tuners of ``fake_tuners.py``."""
+"""The run manager without ROS: whole runs in a worker process with the stand-in tuners of
+``test/runtime/fake_tuners.py``, and the tuner and scorer it names by string."""
 
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 import os
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
+from adaptation_frames import filled_buffer
 
-from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.models import build_detector, load_checkpoint, save_checkpoint
-from dadt_ros.runtime.adaptation import (
-    STATE_FILE,
-    AdaptationBuffer,
-    AdaptationConfig,
-    AdaptationError,
-    AdaptationManager,
-    RunOutcome,
-    is_held_out,
-    label_problem,
-    read_frames,
-    read_training_log,
-    validation_gate,
-    with_ring_column,
-)
-from dadt_ros.train.synthetic import synthetic_frames, tiny_model_config
+from dadt_ros.runtime.adaptation.config import AdaptationConfig, AdaptationError
+from dadt_ros.runtime.adaptation.files import STATE_FILE
+from dadt_ros.runtime.adaptation.held_out import AdaptationBuffer
+from dadt_ros.runtime.adaptation.manager import SCORER, TUNER, AdaptationManager, RunOutcome
+from dadt_ros.train.synthetic import tiny_model_config
 
-HERE = str(Path(__file__).resolve().parent)
+FAKE_TUNERS = str(Path(__file__).resolve().parents[1])  # fake_tuners.py
 WAIT_S = 60.0
 
 
@@ -46,23 +36,6 @@ def base_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def labelled(count: int, start: int = 0) -> list[LabelledFrame]:
-    frames = synthetic_frames(
-        count, seed=start, ground_points=300, x_range=(3, 23), y_range=(-9, 9)
-    )
-    for index, frame in enumerate(frames):
-        frame.stamp_ns = (start + index + 1) * 100_000_000
-        frame.ring = np.arange(len(frame.points)) % 32
-    return frames
-
-
-def filled_buffer(directory: Path, count: int, capacity: int = 100) -> AdaptationBuffer:
-    buffer = AdaptationBuffer(directory, capacity)
-    for frame in labelled(count):
-        buffer.add(with_ring_column(frame))
-    return buffer
-
-
 def manager(buffer, base, tuner: str, **overrides) -> tuple[AdaptationManager, list[RunOutcome]]:
     finished: list[RunOutcome] = []
     config = AdaptationConfig(**{"steps": 4, "worker_nice": 0, **overrides})
@@ -72,7 +45,7 @@ def manager(buffer, base, tuner: str, **overrides) -> tuple[AdaptationManager, l
         config,
         tuner=f"fake_tuners:{tuner}",
         scorer="fake_tuners:base_score",
-        python_path=[HERE],
+        python_path=[FAKE_TUNERS],
         on_finished=finished.append,
         poll_s=0.05,
     )
@@ -87,105 +60,16 @@ def run_once(adapt: AdaptationManager, finished: list[RunOutcome]) -> RunOutcome
     return finished[-1]
 
 
-# ------------------------------------------------------------------------ pure pieces
+def test_the_default_tuner_and_scorer_name_real_functions():
+    """The worker imports them by name; the names must resolve to what the docstring says."""
+    from dadt_ros.dadt.tuner import finetune
+    from dadt_ros.runtime.adaptation_worker import checkpoint_score
 
-
-def test_gate_accepts_within_tolerance_and_rejects_worse_or_unvalidated():
-    assert validation_gate(55.0, 50.0, 1.0, 10).accepted
-    assert validation_gate(49.5, 50.0, 1.0, 10).accepted  # within the tolerance
-    worse = validation_gate(48.0, 50.0, 1.0, 10)
-    assert not worse.accepted and "worse by more than 1" in worse.reason
-    assert not validation_gate(float("nan"), 0.0, 1.0, 10).accepted
-    empty = validation_gate(90.0, 0.0, 1.0, 0)
-    assert not empty.accepted and "no labelled objects" in empty.reason
-
-
-def test_held_out_frames_are_spread_evenly_and_never_change():
-    fraction = 0.2
-    held = np.array([is_held_out(seq, fraction) for seq in range(2000)])
-    assert abs(held.mean() - fraction) < 0.005
-    for window in (10, 20, 50):  # any stretch of frames holds about its share, +-2
-        counts = np.convolve(held, np.ones(window), mode="valid")
-        assert np.abs(counts - fraction * window).max() <= 2
-    assert [is_held_out(seq, fraction) for seq in range(50)] == list(held[:50])
-
-
-def test_config_refuses_bad_values_with_one_clear_error():
-    with pytest.raises(AdaptationError, match="method 'sgd'"):
-        AdaptationConfig(method="sgd")
-    with pytest.raises(AdaptationError, match="val_fraction"):
-        AdaptationConfig(val_fraction=1.0)
-    with pytest.raises(AdaptationError, match="min_frames"):
-        AdaptationConfig(min_frames=1)
-    with pytest.raises(AdaptationError, match="plbg_select 'random'"):
-        AdaptationConfig(plbg_select="random")
-    assert AdaptationConfig(plbg_select="even").finetune_options()["plbg_select"] == "even"
-    with pytest.raises(AdaptationError, match="teacher_height 'up'"):
-        AdaptationConfig(teacher_height="up")
-    with pytest.raises(AdaptationError, match="target_mount_height"):
-        AdaptationConfig(target_mount_height=-1.0)
-    options = AdaptationConfig(teacher_height="align").finetune_options()
-    assert options["teacher_height"] == "align" and options["target_mount_height"] is None
-    assert (
-        AdaptationConfig(target_mount_height=2.1).finetune_options()["target_mount_height"] == 2.1
-    )
-
-
-def test_finetune_options_are_accepted_by_the_tuner():
-    from dadt_ros.dadt.tuner import FinetuneConfig
-
-    FinetuneConfig(**AdaptationConfig(teacher_height="align").finetune_options())  # accepted
-
-
-@pytest.mark.parametrize(
-    ("box", "name", "frame", "problem"),
-    [
-        ([1, 2, 0, 4, 2, 1.5, 0], "Car", "lidar", None),
-        ([np.nan, 2, 0, 4, 2, 1.5, 0], "Car", "lidar", "non_finite_box"),
-        ([1, 2, 0, 4, -2, 1.5, 0], "Car", "lidar", "non_positive_size"),
-        ([1, 2, 0, 0, 0, 0, 0], "DontCare", "lidar", None),  # KITTI's 2D-only regions
-        ([1, 2, 0, 0, 0, 0, 0], "Van", "lidar", "non_positive_size"),
-        ([1, 2, 0, 4, 2, 1.5, 0], " ", "lidar", "empty_class"),
-        ([1, 2, 0, 4, 2, 1.5, 0], "Car", "", "unknown_frame"),
-    ],
-)
-def test_label_problems_are_named(box, name, frame, problem):
-    assert label_problem(np.array([box], dtype=float), [name], frame) == problem
-
-
-def test_rings_survive_the_buffer(tmp_path):
-    frame = labelled(1)[0]
-    AdaptationBuffer(tmp_path).add(with_ring_column(frame))
-    (back,) = read_frames(tmp_path)
-    assert back.points.shape[1] == 4
-    np.testing.assert_array_equal(back.points, frame.points)
-    np.testing.assert_array_equal(back.ring, frame.ring)
-
-
-def test_snapshot_splits_by_sequence_and_outlives_eviction(tmp_path):
-    buffer = filled_buffer(tmp_path / "buffer", 10, capacity=10)
-    n_train, n_val = buffer.snapshot(tmp_path / "snap", 0.2)
-    assert (n_train, n_val) == (8, 2)
-    held = [s for s, seq in zip(buffer.stamps(), range(10), strict=True) if is_held_out(seq, 0.2)]
-    for frame in labelled(10, start=10):  # evicts every frame of the snapshot
-        buffer.add(with_ring_column(frame))
-    val = read_frames(tmp_path / "snap" / "val")
-    assert [f.stamp_ns for f in val] == held
-    assert len(read_frames(tmp_path / "snap" / "train")) == 8
-
-
-def test_training_log_skips_a_torn_row_and_flags_bad_norms(tmp_path):
-    log = tmp_path / "trainer" / "log.csv"
-    log.parent.mkdir()
-    log.write_text(
-        "kind,epoch,step,grad_norm\nstep,1,1,2.5\nstep,1,2,nan\nepoch,1,2,9e9\nstep,1,3,"
-    )
-    found = read_training_log(tmp_path, 1e6)
-    assert found.steps == 2 and found.max_grad_norm == 2.5
-    assert found.exploded is not None and found.exploded[0] == 2
-
-
-# ------------------------------------------------------------------- runs in a worker
+    resolved = []
+    for name in (TUNER, SCORER):
+        module, _, attribute = name.partition(":")
+        resolved.append(getattr(importlib.import_module(module), attribute))
+    assert resolved == [finetune, checkpoint_score]
 
 
 def test_accepted_run_is_published_and_becomes_the_parent_of_the_next(tmp_path, base_checkpoint):
