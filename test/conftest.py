@@ -39,6 +39,19 @@ def _compute_choices_restored():
     precision.set_precision_override(saved[2])
 
 
+@pytest.fixture
+def one_torch_thread():
+    """One intra-op torch thread for the test (``pytestmark = pytest.mark.usefixtures(...)``
+    in the modules that train): on a shared, oversubscribed CPU two OpenMP threads run several
+    times slower than one (measured 60 ms vs 400-1900 ms per training step here)."""
+    import torch  # here, not at the top: most tests never load torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """``../shared/data``; tests that need it skip with a clear message when it is absent."""

@@ -3,22 +3,13 @@ import sys
 import types
 
 import pytest
-import torch
 import yaml
 
 from dadt_ros.commands import train
 from dadt_ros.models import load_checkpoint
 from dadt_ros.train.synthetic import synthetic_frames, tiny_model_config
 
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """One intra-op thread: on a shared, oversubscribed CPU two OpenMP threads run several times
-    slower than one (measured 60 ms vs 400-1900 ms per training step here)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def run_train(argv: list[str]) -> int:

@@ -6,15 +6,7 @@ from dadt_ros.models.center_head import CenterHead
 from dadt_ros.models.center_targets import build_targets, focal_loss, gaussian_radius
 from dadt_ros.models.grid import VoxelGrid
 
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """One intra-op thread: on a shared, oversubscribed CPU two OpenMP threads run several times
-    slower than one (measured 60 ms vs 400-1900 ms per training step here)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 GRID = VoxelGrid.from_config([0, -12.8, -3, 25.6, 12.8, 1], [0.32, 0.32, 4.0]).bev(1)

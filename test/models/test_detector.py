@@ -9,15 +9,7 @@ from dadt_ros.models.detector import unwrap
 from dadt_ros.train import DetectionDataset, collate
 from dadt_ros.train.synthetic import TINY_POINT_RANGE, synthetic_frames, tiny_model_config
 
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """One intra-op thread: on a shared, oversubscribed CPU two OpenMP threads run several times
-    slower than one (measured 60 ms vs 400-1900 ms per training step here)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

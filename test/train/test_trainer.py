@@ -8,15 +8,7 @@ from dadt_ros.models import build_detector, load_checkpoint
 from dadt_ros.train import DetectionDataset, DetectionLoss, TrainConfig, Trainer
 from dadt_ros.train.synthetic import TINY_POINT_RANGE, synthetic_frames, tiny_model_config
 
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """One intra-op thread: on a shared, oversubscribed CPU two OpenMP threads run several times
-    slower than one (measured 60 ms vs 400-1900 ms per training step here)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 FRAME_OPTIONS = {"x_range": (3, 23), "y_range": (-10, 10), "ground_points": 3000}
