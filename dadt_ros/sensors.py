@@ -16,6 +16,7 @@ i.e. ``reference_range`` is the spec sheet's "range at reflectivity ``reference_
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,7 +86,7 @@ class SensorProfile:
         return float(self.elevations_deg[0]), float(self.elevations_deg[-1])
 
 
-def _ascending(values: np.ndarray) -> tuple[float, ...]:
+def _ascending(values: np.ndarray | Sequence[float]) -> tuple[float, ...]:
     return tuple(float(round(v, 3)) for v in np.sort(np.asarray(values, dtype=np.float64)))
 
 

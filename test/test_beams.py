@@ -132,7 +132,7 @@ def test_bad_arguments_are_refused(hdl64: tuple[np.ndarray, np.ndarray]) -> None
 
 def test_too_few_far_points_is_an_error() -> None:
     points = np.random.default_rng(0).uniform(-1.0, 1.0, (500, 3))
-    with pytest.raises(BeamError, match="only 0 points at >= 2.5 m"):
+    with pytest.raises(BeamError, match=r"only 0 points at >= 2.5 m"):
         fit_beam_model(points)
 
 

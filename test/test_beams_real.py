@@ -28,7 +28,7 @@ def nuscenes(nuscenes_frame: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def test_nuscenes_near_points_carry_no_beam(nuscenes) -> None:
     """Why clustering ignores points within 2.5 m: a quarter of the frame, on every ring."""
-    points, ring, far = nuscenes
+    _points, ring, far = nuscenes
     assert 0.2 < 1 - far.mean() < 0.3
     assert len(np.unique(ring[~far])) == 32
 

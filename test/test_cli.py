@@ -9,7 +9,7 @@ from dadt_ros.cli import build_parser, main
 
 def test_every_subcommand_has_help(capsys):
     parser = build_parser()
-    names = list(parser._subparsers._group_actions[0].choices)  # noqa: SLF001
+    names = list(parser._subparsers._group_actions[0].choices)
     for name in names:
         try:
             main([name, "--help"])

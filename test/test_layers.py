@@ -97,9 +97,12 @@ def imported_names(path: Path, root: Path, known: set[str] | None = None) -> set
                     names.update((base, submodule))
                 else:
                     names.add(submodule if submodule in known else base)
-        elif isinstance(node, ast.Constant) and isinstance(node.value, str):
-            if MODULE_STRING.fullmatch(node.value) or RESEARCH_STRING.fullmatch(node.value):
-                names.add(node.value.partition(":")[0])
+        elif (
+            isinstance(node, ast.Constant)
+            and isinstance(node.value, str)
+            and (MODULE_STRING.fullmatch(node.value) or RESEARCH_STRING.fullmatch(node.value))
+        ):
+            names.add(node.value.partition(":")[0])
     return names
 
 

@@ -50,7 +50,7 @@ def test_waymo_inclinations_are_not_uniform():
 
 
 def test_unknown_sensor_is_a_clear_error():
-    with pytest.raises(SensorError, match="unknown sensor 'hdl65'.*hdl64"):
+    with pytest.raises(SensorError, match=r"unknown sensor 'hdl65'.*hdl64"):
         get_profile("hdl65")
 
 

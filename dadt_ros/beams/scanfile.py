@@ -12,7 +12,7 @@ FORMATS = ("kitti", "nuscenes")
 
 
 def guess_format(path: str | Path) -> str:
-    """nuScenes for ``*.pcd.bin`` (their LIDAR_TOP naming), KITTI otherwise."""
+    """NuScenes for ``*.pcd.bin`` (their LIDAR_TOP naming), KITTI otherwise."""
     return "nuscenes" if Path(path).name.endswith(".pcd.bin") else "kitti"
 
 

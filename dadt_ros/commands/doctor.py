@@ -79,7 +79,7 @@ def report(args: argparse.Namespace) -> dict:
         "precision": {"chosen": model.precision.precision, "reason": model.precision.reason},
         "serving": plan.as_dict(),
         "model": {"sensor": meta.sensor, "weights_sha256": meta.weights_sha256[:12]},
-        "frame_points": int(len(points)),
+        "frame_points": len(points),
         "latency": measure(model, points, args.seconds),
     }
 

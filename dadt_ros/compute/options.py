@@ -60,7 +60,7 @@ def add_compute_arguments(parser: argparse.ArgumentParser, serving: bool = True)
 
 
 def device_argument(text: str) -> str:
-    """argparse ``type=`` for ``--device``: the value checked, not yet resolved."""
+    """Argparse ``type=`` for ``--device``: the value checked, not yet resolved."""
     try:
         return check_device(text)
     except DeviceError as exc:

@@ -79,7 +79,8 @@ class Range:
     def __contains__(self, value: float) -> bool:
         if self.low is not None and (value <= self.low if self.low_open else value < self.low):
             return False
-        if self.high is not None and (value >= self.high if self.high_open else value > self.high):
+        # Two bounds checked alike, each on its own line, read better than one negated return.
+        if self.high is not None and (value >= self.high if self.high_open else value > self.high):  # noqa: SIM103
             return False
         return True
 

@@ -28,7 +28,7 @@ def read_kitti_bin(path: str | Path) -> np.ndarray:
 
 
 def read_nuscenes_bin(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """nuScenes LIDAR_TOP scan: float32 ``(N, 4)`` with intensity scaled 0..255 -> 0..1, and ring."""
+    """NuScenes LIDAR_TOP scan: float32 ``(N, 4)`` with intensity scaled 0..255 -> 0..1, and ring."""
     raw = read_float_points(path, 5)
     points = raw[:, :4].copy()
     points[:, 3] /= 255.0

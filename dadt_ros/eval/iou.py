@@ -2,7 +2,7 @@
 
 The BEV intersection of two convex rectangles is computed with Green's theorem: the boundary of
 ``A ∩ B`` is the part of ``A``'s edges inside ``B`` plus the part of ``B``'s edges inside ``A``, so
-clipping each edge to the other rectangle (Cyrus–Beck, a fixed 4 x 4 set of half-plane tests) and
+clipping each edge to the other rectangle (Cyrus-Beck, a fixed 4 x 4 set of half-plane tests) and
 summing ``cross(start, end) / 2`` over the clipped pieces gives the area without building variable
 length polygons. Edges lying on the other box's boundary are counted once when both boxes are on
 the same side (same direction, as for identical boxes) and never when they only touch.

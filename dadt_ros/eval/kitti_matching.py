@@ -23,7 +23,7 @@ def _candidates(overlaps: np.ndarray, ignored_det: np.ndarray, min_overlap: floa
     scores / overlaps); unused slots hold the dummy index ``D``. Almost every ground truth has at
     most one or two candidates, so the assignment loops run on ``K`` columns instead of ``D``.
     """
-    n_rows, n_det, n_gt = overlaps.shape
+    _n_rows, n_det, _n_gt = overlaps.shape
     mask = (overlaps > min_overlap) & (ignored_det != -1)[:, :, None]
     k = max(int(mask.sum(axis=1).max(initial=0)), 1)
     order = np.argsort(~mask, axis=1, kind="stable")[:, :k, :]

@@ -31,7 +31,7 @@ def _summary(values: Sequence[float] | np.ndarray) -> dict[str, float] | None:
         return None
     arr = np.asarray(values, dtype=float)
     return {
-        "n": int(len(arr)),
+        "n": len(arr),
         "median": float(np.median(arr)),
         "mean": float(arr.mean()),
         "p10": float(np.percentile(arr, 10)),
@@ -94,7 +94,7 @@ class ObjectStats:
                 label = f"{RANGE_BINS[i]:g}-{RANGE_BINS[i + 1]:g} m"
                 bins[label] = _summary(self.points[c].get(i, []))
             out["classes"][c] = {
-                "objects": int(len(dims)),
+                "objects": len(dims),
                 "length_m": _summary(dims[:, 0]),
                 "width_m": _summary(dims[:, 1]),
                 "height_m": _summary(dims[:, 2]),

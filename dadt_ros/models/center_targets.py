@@ -68,7 +68,7 @@ def build_targets(
     centre cell), ``positive`` ``(B, M)`` bool and ``regression`` ``(B, M, 8)``.
     """
     device = gt_boxes.device
-    batch, count = gt_labels.shape
+    batch, _count = gt_labels.shape
     height, width = grid.height, grid.width
     boxes = gt_boxes.float()
     centre = grid.xy_to_cell(boxes[..., :2])

@@ -10,14 +10,14 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-from vision_msgs.msg import Detection3DArray  # noqa: E402
+import rclpy
+from rclpy.context import Context
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import PointCloud2
+from std_srvs.srv import Trigger
+from vision_msgs.msg import Detection3DArray
 
-from dadt_ros.bringup.graph import (  # noqa: E402
+from dadt_ros.bringup.graph import (
     CLOUD,
     DETECTIONS,
     TRIGGER,
@@ -25,9 +25,9 @@ from dadt_ros.bringup.graph import (  # noqa: E402
     matched,
     missing_endpoints,
 )
-from dadt_ros.bringup.summary import swap_lines  # noqa: E402
-from dadt_ros.nodes.inference_node import swap_entry  # noqa: E402
-from dadt_ros.runtime.model_holder import SwapRecord  # noqa: E402
+from dadt_ros.bringup.summary import swap_lines
+from dadt_ros.nodes.inference_node import swap_entry
+from dadt_ros.runtime.model_holder import SwapRecord
 
 
 @pytest.fixture

@@ -103,7 +103,7 @@ def test_plbg_writes_the_kept_points(
 def test_plbg_azimuth_stride_and_text(
     kitti_file: tuple[Path, np.ndarray], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    path, ring = kitti_file
+    path, _ring = kitti_file
     target = tmp_path / "low.bin"
     argv = ["plbg", str(path), "--beams", "16", "--out", str(target), "--azimuth-stride", "3"]
     assert main(argv) == 0

@@ -33,7 +33,7 @@ def test_finetune_writes_a_loadable_checkpoint_and_reports_the_teacher_shift(
     assert _finetune(hdl32_root, tiny, out, "--method", "vanilla") == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["checkpoint"] == str(out) and result["teacher_z_shift"] == 0.0
-    model, meta = load_checkpoint(out)
+    _model, meta = load_checkpoint(out)
     assert meta.extra["method"] == "vanilla"
     # the teacher moved from the given 2.0 m to the VLP-16 source's 1.8 m, or from the estimate
     align = ["--teacher-height", "align", "--source-sensor", "vlp16"]

@@ -51,7 +51,7 @@ def test_train_writes_a_loadable_checkpoint_and_resumes(tmp_path, tiny_config, f
     assert run_train(args) == 0
     assert fake_kitti[0]["split"] == "train" and fake_kitti[0]["fov_only"] is False
     assert "trained 2 epochs on 4 frames" in capsys.readouterr().out
-    model, meta = load_checkpoint(out / "model_last.pt")
+    _model, meta = load_checkpoint(out / "model_last.pt")
     assert meta.sensor == "sim-vlp16" and meta.config["train"]["epochs"] == 2
     assert meta.data_summary["objects"] == {"Car": 8, "Cyclist": 4, "Pedestrian": 4}
     assert run_train(args + ["--resume"]) == 0

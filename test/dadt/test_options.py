@@ -48,7 +48,7 @@ def test_values_outside_type_choices_or_range_are_one_clear_error():
         FinetuneOptions(classes="Car,")
     with pytest.raises(OptionError, match="lr must be finite"):
         FinetuneOptions(lr=float("nan"))
-    two = pytest.raises(OptionError, match="time_budget_s .*; patience")
+    two = pytest.raises(OptionError, match=r"time_budget_s .*; patience")
     with two:
         FinetuneOptions(time_budget_s=-1.0, patience=-1)
     assert FinetuneOptions(lr=1).lr == 1  # an int where a float is asked is a number too

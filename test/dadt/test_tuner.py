@@ -52,7 +52,7 @@ def test_teacher_mask_rides_through_augmentation_into_the_batch(target_frames):
 
 def test_split_is_seeded_and_disjoint(target_frames):
     a_train, a_val = split_frames(target_frames, 0.34, seed=1)
-    b_train, b_val = split_frames(target_frames, 0.34, seed=1)
+    _b_train, b_val = split_frames(target_frames, 0.34, seed=1)
     assert [f.frame_id for f in a_val] == [f.frame_id for f in b_val] and len(a_val) == 2
     assert not {f.frame_id for f in a_train} & {f.frame_id for f in a_val}
     with pytest.raises(ValueError):

@@ -320,7 +320,7 @@ def test_bag_payloads_decode_with_real_ros_and_mcap(tmp_path):
             if channel.topic == "/points":
                 assert schema.name == POINT_CLOUD2
                 msg = serialization.deserialize_message(message.data, sensor_msgs.PointCloud2)
-                points, info = cloud_to_xyzi(msg)
+                points, _info = cloud_to_xyzi(msg)
                 np.testing.assert_array_equal(points, frames[index].points)
             else:
                 assert schema.name == DETECTION3D_ARRAY
@@ -412,7 +412,7 @@ def test_our_definitions_serialise_like_upstream_vision_msgs():
 
 def test_interfaces_dir_env_override(tmp_path, monkeypatch):
     monkeypatch.setenv("DADT_INTERFACES_DIR", str(tmp_path))
-    with pytest.raises(RosTypesError, match="no .msg files for vision_msgs, dadt_interfaces"):
+    with pytest.raises(RosTypesError, match=r"no .msg files for vision_msgs, dadt_interfaces"):
         interfaces_dir()
     for package in ("vision_msgs", "dadt_interfaces"):
         (tmp_path / package / "msg").mkdir(parents=True)

@@ -123,7 +123,7 @@ def test_corrupt_calib_raises_with_line(tmp_path: Path, edit, message: str) -> N
     write_calib(tmp_path / "good.txt", _calib())
     lines = (tmp_path / "good.txt").read_text().splitlines()
     bad = _write(tmp_path / "bad.txt", "\n".join(edit(lines)) + "\n")
-    with pytest.raises(KittiFormatError, match="bad.txt") as info:
+    with pytest.raises(KittiFormatError, match=r"bad.txt") as info:
         read_calib(bad)
     assert message in str(info.value)
 
@@ -334,7 +334,7 @@ def test_png_size_from_header(tmp_path: Path) -> None:
     )
     assert read_png_size(png) == (1224, 370)
     (tmp_path / "b.png").write_bytes(b"GIF89a" + bytes(30))
-    with pytest.raises(KittiFormatError, match="b.png: not a PNG"):
+    with pytest.raises(KittiFormatError, match=r"b.png: not a PNG"):
         read_png_size(tmp_path / "b.png")
 
 
@@ -417,18 +417,18 @@ def test_dataset_rejects_bad_input(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError, match="split file"):
         KittiDataset(root, split="train")
     _write(root / "ImageSets" / "train.txt", "000000\n000009\n")
-    with pytest.raises(KittiFormatError, match="without a velodyne scan, e.g. 000009"):
+    with pytest.raises(KittiFormatError, match=r"without a velodyne scan, e.g. 000009"):
         KittiDataset(root, split="train")
     with pytest.raises(FileNotFoundError, match="not a KITTI"):
         KittiDataset(tmp_path / "nowhere")
     (training / "velodyne" / "000001.bin").write_bytes(bytes(17))
-    with pytest.raises(KittiFormatError, match="000001.bin: 17 bytes is not a multiple of 16"):
+    with pytest.raises(KittiFormatError, match=r"000001.bin: 17 bytes is not a multiple of 16"):
         KittiDataset(root)[1]
     _write(training / "sim_meta" / "000000.json", json.dumps({"difficulty": [0, 1]}))
-    with pytest.raises(KittiFormatError, match="000000.json: 'difficulty' must be a list of 1"):
+    with pytest.raises(KittiFormatError, match=r"000000.json: 'difficulty' must be a list of 1"):
         KittiDataset(root)[0]
     _write(training / "sim_meta" / "000002.json", "{not json")
-    with pytest.raises(KittiFormatError, match="000002.json: not valid JSON"):
+    with pytest.raises(KittiFormatError, match=r"000002.json: not valid JSON"):
         KittiDataset(root)[2]
 
 

@@ -37,7 +37,7 @@ def test_load_frames_selects_and_refuses_bad_input(kitti_root, tmp_path):
     broken = write_root(tmp_path / "broken", 2)
     (broken / "training" / "calib" / "000001.txt").unlink()
     with pytest.raises(
-        KittiFormatError, match="1 frame\\(s\\) have no calibration file, e.g. 000001"
+        KittiFormatError, match=r"1 frame\(s\) have no calibration file, e.g. 000001"
     ):
         load_frames(broken)
     assert len(load_frames(broken, frame_range=slice(0, 1))) == 1

@@ -23,5 +23,5 @@ def test_truncated_file_is_rejected(tmp_path):
 
 def test_real_nuscenes_frame_has_32_rings(nuscenes_frame):
     points, ring = read_nuscenes_bin(nuscenes_frame)
-    assert points.shape[1] == 4 and 0 <= points[:, 3].min() and points[:, 3].max() <= 1
+    assert points.shape[1] == 4 and points[:, 3].min() >= 0 and points[:, 3].max() <= 1
     assert set(np.unique(ring)) <= set(range(32)) and len(np.unique(ring)) == 32

@@ -43,7 +43,7 @@ def test_the_test_split_extracts_apart_from_the_train_frames(tmp_path, monkeypat
 def test_a_missing_test_archive_says_where_it_was_looked_for(tmp_path, monkeypatch):
     monkeypatch.setenv("DADT_SHARED_DATA", str(tmp_path))
     monkeypatch.setenv("DADT_CACHE", str(tmp_path / "cache"))
-    with pytest.raises(SharedDataMissing, match="kitti_0005_test.tar.xz"):
+    with pytest.raises(SharedDataMissing, match=r"kitti_0005_test.tar.xz"):
         kitti_0005_test_root()
 
 

@@ -286,7 +286,7 @@ def test_frames_written_then_read(tmp_path: Path) -> None:
     assert len(frame.points) == (image[..., 0] > 0).sum()
     assert frame.points.dtype == np.float32 and frame.ring.max() < _H
     np.testing.assert_allclose(frame.points[:, 2], 0.0, atol=2e-4)
-    assert 0.0 <= frame.points[:, 3].min() and frame.points[:, 3].max() < 1.0
+    assert frame.points[:, 3].min() >= 0.0 and frame.points[:, 3].max() < 1.0
     # The ground boxes (centre z 0 or 0.5, height >= 1.6) hold ground points, the sign none.
     assert np.all(frame.num_points[:3] > 0) and frame.num_points[3] == 0
 
@@ -343,10 +343,10 @@ def test_real_gt_objects(shared_data: Path) -> None:
 def test_real_waymo_kitti_bin(shared_data: Path, tmp_path: Path) -> None:
     frame = read_waymo_kitti_bin(shared_data / "waymo" / "kitti_format_velodyne_0000000.bin")
     assert frame.points.shape == (800, 4)
-    assert 0.0 <= frame.points[:, 3].min() and frame.points[:, 3].max() < 1.0
+    assert frame.points[:, 3].min() >= 0.0 and frame.points[:, 3].max() < 1.0
     assert frame.meta["elongation"].shape == (800,)
     (tmp_path / "bad.bin").write_bytes(bytes(30))
-    with pytest.raises(WaymoFormatError, match="bad.bin: 30 bytes"):
+    with pytest.raises(WaymoFormatError, match=r"bad.bin: 30 bytes"):
         read_waymo_kitti_bin(tmp_path / "bad.bin")
 
 

@@ -53,7 +53,7 @@ def test_box_straddling_the_camera_uses_its_visible_part() -> None:
     box = np.array([[1.0, 0, 0, 4, 2, 2, 0]])
     out = image_boxes(box, CALIB)
     assert np.isfinite(out).all()
-    x1, y1, x2, y2 = out[0]
+    x1, _y1, x2, _y2 = out[0]
     assert x1 == pytest.approx(50 - 100 / 0.1) and x2 == pytest.approx(50 + 100 / 0.1)
     clipped = image_boxes(box, CALIB, image_size=(100, 80))[0]
     np.testing.assert_allclose(clipped, [0, 0, 99, 79])

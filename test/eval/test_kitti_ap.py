@@ -357,9 +357,9 @@ def ref_clean(gt: LabelledFrame, det: Detections, cls: str, level: int, det_2d):
         name = name.lower()
         if name == cls.lower():
             valid = 1
-        elif cls.lower() == "pedestrian" and name == "person_sitting":
-            valid = 0
-        elif cls.lower() == "car" and name == "van":
+        elif (cls.lower() == "pedestrian" and name == "person_sitting") or (
+            cls.lower() == "car" and name == "van"
+        ):
             valid = 0
         else:
             valid = -1

@@ -47,7 +47,7 @@ def test_tampered_weights_fail_the_sha256(tmp_path):
     key = next(k for k, v in payload["state_dict"].items() if v.is_floating_point())
     payload["state_dict"][key] += 0.01
     torch.save(payload, tmp_path / "b.pt")
-    with pytest.raises(CheckpointError, match="sha256 .* does not match") as caught:
+    with pytest.raises(CheckpointError, match=r"sha256 .* does not match") as caught:
         load_checkpoint(tmp_path / "b.pt")
     assert caught.value.reason == "weights_sha256"
 
@@ -67,7 +67,7 @@ def test_architecture_mismatch_is_refused(tmp_path):
     payload = torch.load(tmp_path / "a.pt", weights_only=True)
     payload["config"]["model"]["head"]["shared_channels"] = 16  # weights are for 32
     torch.save(payload, tmp_path / "b.pt")
-    with pytest.raises(CheckpointError, match="do not fit the architecture: .*shape mismatch"):
+    with pytest.raises(CheckpointError, match=r"do not fit the architecture: .*shape mismatch"):
         load_checkpoint(tmp_path / "b.pt")
     del payload["state_dict"]["dense_head.shared.0.weight"]
     payload["config"]["model"]["head"]["shared_channels"] = 32
@@ -75,7 +75,7 @@ def test_architecture_mismatch_is_refused(tmp_path):
 
     payload["weights_sha256"] = weights_sha256(payload["state_dict"])
     torch.save(payload, tmp_path / "c.pt")
-    with pytest.raises(CheckpointError, match="missing 1 .*dense_head.shared.0.weight") as caught:
+    with pytest.raises(CheckpointError, match=r"missing 1 .*dense_head.shared.0.weight") as caught:
         load_checkpoint(tmp_path / "c.pt")
     assert caught.value.reason == "malformed"
 
@@ -111,7 +111,7 @@ def test_garbage_and_foreign_files_are_clear_errors(tmp_path):
     with pytest.raises(CheckpointError, match="not a readable weights-only checkpoint"):
         read_checkpoint(tmp_path / "junk.pt")
     torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pt")
-    with pytest.raises(CheckpointError, match="not a dadt_ros.checkpoint/1 file"):
+    with pytest.raises(CheckpointError, match=r"not a dadt_ros.checkpoint/1 file"):
         read_checkpoint(tmp_path / "other.pt")
     with pytest.raises(FileNotFoundError):
         read_checkpoint(tmp_path / "absent.pt")
@@ -135,6 +135,6 @@ def test_save_refuses_values_weights_only_loading_could_not_restore(tmp_path):
 def test_missing_shipped_checkpoint_says_how_to_make_it(monkeypatch):
     monkeypatch.setattr(pretrained, "SHIPPED_CHECKPOINT", "no_such_model.pt")
     with pytest.raises(
-        FileNotFoundError, match="shipped model .*no_such_model.pt is missing.*dadt pretrain"
+        FileNotFoundError, match=r"shipped model .*no_such_model.pt is missing.*dadt pretrain"
     ):
         pretrained.default_checkpoint_path()

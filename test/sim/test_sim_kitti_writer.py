@@ -40,7 +40,7 @@ def written(tmp_path_factory):
 
 
 def test_layout_and_split(written):
-    root, frames, ids = written
+    root, _frames, ids = written
     assert ids == ["000000", "000001"]
     assert (root / "ImageSets" / "train.txt").read_text().split() == ids
     for sub, ext in (

@@ -16,9 +16,9 @@ def test_frames_are_labelled_frames_with_every_field(hdl64_frames):
     for i, frame in enumerate(hdl64_frames):
         assert isinstance(frame, LabelledFrame)
         assert frame.points.dtype == np.float32 and frame.points.shape[1] == 4
-        assert 0.0 <= frame.points[:, 3].min() and frame.points[:, 3].max() <= 1.0
+        assert frame.points[:, 3].min() >= 0.0 and frame.points[:, 3].max() <= 1.0
         assert (
-            len(frame.ring) == len(frame.points) and 0 <= frame.ring.min() and frame.ring.max() < 64
+            len(frame.ring) == len(frame.points) and frame.ring.min() >= 0 and frame.ring.max() < 64
         )
         assert frame.stamp_ns == i * 100_000_000  # one 10 Hz revolution per frame
         assert frame.meta["sensor"] == "hdl64" and frame.meta["seed"] == 11

@@ -45,7 +45,7 @@ def test_loss_decreases_and_outputs_are_written(tmp_path, frames):
         "epoch_003.pt",
         "epoch_004.pt",
     ]
-    model, meta = load_checkpoint(tmp_path / "model_last.pt")
+    _model, meta = load_checkpoint(tmp_path / "model_last.pt")
     assert meta.extra["epoch"] == 4 and meta.sensor == "synthetic"
     assert meta.data_summary["num_frames"] == 4
     with (tmp_path / "log.csv").open() as f:

@@ -126,7 +126,7 @@ def decode_range_image(compressed: bytes) -> np.ndarray:
 
 
 def encode_range_image(image: np.ndarray) -> bytes:
-    """float ``(H, W, C)`` -> ``range_image_compressed`` bytes (inverse of
+    """Float ``(H, W, C)`` -> ``range_image_compressed`` bytes (inverse of
     :func:`decode_range_image`)."""
     image = np.asarray(image, dtype=np.float32)
     if image.ndim != 3:

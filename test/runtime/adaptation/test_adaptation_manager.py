@@ -163,7 +163,7 @@ def test_a_run_found_running_at_start_up_counts_as_interrupted(tmp_path, base_ch
 
 def test_worker_limits_its_threads_and_priority(tmp_path, base_checkpoint):
     """The job the worker gets carries the limits (checked on the file the manager writes)."""
-    adapt, finished = manager(
+    adapt, _finished = manager(
         filled_buffer(tmp_path, 6), base_checkpoint, "slow", worker_threads=1, worker_nice=7
     )
     adapt.start("test")
