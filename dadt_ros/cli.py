@@ -15,6 +15,7 @@ from dadt_ros import __version__, commands
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``dadt`` parser, with every command module of :mod:`dadt_ros.commands` registered."""
     parser = argparse.ArgumentParser(
         prog="dadt",
         description="DADT: adapt a LiDAR 3D detector to a new sensor from ~100 labelled frames.",
@@ -30,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``dadt`` with ``argv`` (default: the command line); the exit code. A
+    ``ValueError`` or ``OSError`` of a handler is one ``dadt <command>: error:`` line and 1."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -19,6 +19,8 @@ from dadt_ros.sim.cache import SimRecipe, ensure_simulated
 
 @dataclass(frozen=True)
 class Domain:
+    """A domain the card scores the checkpoint on: simulated by ``recipe``, or real."""
+
     name: str
     description: str
     recipe: SimRecipe | None  # None: the real KITTI 0005 frames
@@ -156,6 +158,8 @@ def mounting_note(sensor: str) -> list[str]:
 
 
 def write_card(summary_path: str | Path, checkpoint: str | Path, out: str | Path) -> dict[str, Any]:
+    """Score ``checkpoint`` on the card's domains, write the markdown card to ``out``
+    (and the metrics per domain as JSON beside it); those metrics."""
     summary = json.loads(Path(summary_path).read_text())
     domains = evaluate_domains(checkpoint)
     Path(out).write_text(card_markdown(summary, domains))

@@ -99,6 +99,7 @@ def time_to_ns(stamp: Any) -> int:
 
 
 def ns_to_time(stamp_ns: int) -> TimeData:
+    """``stamp_ns`` as a ``builtin_interfaces/Time``-shaped value."""
     sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
     return TimeData(sec=sec, nanosec=nanosec)
 

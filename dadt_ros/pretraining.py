@@ -18,6 +18,9 @@ from dadt_ros.sim.cache import SimRecipe, ensure_simulated
 
 @dataclass
 class PretrainPlan:
+    """What ``dadt pretrain`` does: the model config, the simulated source domain, the
+    frames, the training settings and where the run goes."""
+
     config: str = "second_small"
     sensor: str = "pandar40"
     location_shift: float = 0.5

@@ -70,10 +70,12 @@ class SensorProfile:
 
     @property
     def beams(self) -> int:
+        """How many beams the sensor has."""
         return len(self.elevations_deg)
 
     @property
     def azimuth_resolution_deg(self) -> float:
+        """Degrees between two firings of a beam."""
         return 360.0 / self.azimuth_steps
 
     @property
@@ -83,6 +85,7 @@ class SensorProfile:
 
     @property
     def vertical_fov_deg(self) -> tuple[float, float]:
+        """The lowest and highest beam elevations, degrees."""
         return float(self.elevations_deg[0]), float(self.elevations_deg[-1])
 
 

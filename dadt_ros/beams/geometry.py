@@ -93,6 +93,7 @@ class SensorGeometry:
 
     @property
     def num_blocks(self) -> int:
+        """How many blocks of lasers the geometry has."""
         return len(self.heights)
 
     def radial_distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -42,6 +42,7 @@ class BeamModel:
 
     @property
     def num_beams(self) -> int:
+        """How many beams the model has."""
         return len(self.centers)
 
     def assign(self, points: np.ndarray) -> np.ndarray:
@@ -84,6 +85,7 @@ class BeamAssignment:
 
     @property
     def num_beams(self) -> int:
+        """How many beams the model has."""
         return len(self.centers)
 
     @property

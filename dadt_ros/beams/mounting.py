@@ -75,6 +75,7 @@ class HeightShiftedModel:
     def predict(
         self, points_list: list[np.ndarray], score_threshold: float | None = None
     ) -> list[Detections]:
+        """The wrapped model's detections of the clouds moved by ``z_shift``, moved back."""
         moved = []
         for points in points_list:
             points = np.array(points, dtype=np.float32, copy=True)

@@ -142,6 +142,8 @@ class Monitor:
     def wait_until(
         self, predicate: Callable[[], bool], timeout: float, stop: threading.Event
     ) -> bool:
+        """Spin until ``predicate()`` holds (True), ``timeout`` seconds pass or ``stop`` is
+        set (False)."""
         deadline = time.monotonic() + timeout
         with self._changed:
             while not predicate():
@@ -175,6 +177,8 @@ class Monitor:
         return False
 
     def request_adaptation(self, timeout: float = 10.0) -> tuple[bool, str]:
+        """Call the adaptation node's ``~/adapt`` service: whether it started a run, and its
+        message."""
         if not self._adapt.wait_for_service(timeout_sec=timeout):
             return False, "the adaptation node offers no ~/adapt service"
         future = self._adapt.call_async(self._trigger.Request())

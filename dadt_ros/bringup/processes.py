@@ -90,6 +90,7 @@ class Child:
 
     @property
     def code(self) -> int | None:
+        """The process's exit code, or None while it runs."""
         return self.proc.poll()
 
     def tail(self, count: int = 5) -> str:

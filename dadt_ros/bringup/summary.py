@@ -34,6 +34,9 @@ def swap_lines(diagnostics: dict[str, str]) -> list[str]:
 
 @dataclass
 class BringupSummary:
+    """What a ``dadt bringup`` run did: its bag and directory, the nodes' counts and
+    model swaps, the adaptation runs, and the before/after scores."""
+
     bag: Path
     work_dir: Path
     interrupted: bool = False
@@ -48,9 +51,11 @@ class BringupSummary:
 
     @property
     def swaps(self) -> list[str]:
+        """One line per model swap the inference node reported."""
         return swap_lines(self.inference)
 
     def format(self) -> str:
+        """The summary as printed at the end of the run."""
         inf = self.inference
         lines = [
             f"bringup summary{' (interrupted)' if self.interrupted else ''}: {self.bag}",

@@ -38,6 +38,8 @@ def _output_options(parser: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt bag`` and its subcommands (``info``, ``from-kitti``, ``from-sim``,
+    ``from-waymo``) to ``subparsers``."""
     parser = subparsers.add_parser(
         "bag",
         help="inspect ROS 2 bags and convert datasets to them",
@@ -82,6 +84,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def format_info(info: dict) -> str:
+    """The human-readable ``dadt bag info`` report of :func:`dadt_ros.data.bags.bag_info`'s dict."""
     rate = f"{info['rate_hz']:.2f} Hz" if info["rate_hz"] else "n/a"
     lines = [
         f"bag:       {info['path']} ({info['storage'] or 'unknown storage'})",
@@ -95,6 +98,7 @@ def format_info(info: dict) -> str:
 
 
 def info_handler(args: argparse.Namespace) -> int:
+    """``dadt bag info``: print a bag's topics, counts and rates (``--json``: the dict)."""
     from dadt_ros.data.bags import bag_info
 
     info = bag_info(args.bag)
@@ -122,6 +126,7 @@ def _write(
 
 
 def from_kitti_handler(args: argparse.Namespace) -> int:
+    """``dadt bag from-kitti``: write the selected frames of a KITTI-layout root to a bag."""
     from dadt_ros.data.kitti import KittiDataset
 
     dataset = KittiDataset(args.root, fov_only=args.fov_only)
@@ -132,6 +137,7 @@ def from_kitti_handler(args: argparse.Namespace) -> int:
 
 
 def from_sim_handler(args: argparse.Namespace) -> int:
+    """``dadt bag from-sim``: simulate ``--frames`` frames of a sensor and write them to a bag."""
     from dadt_ros.sim import simulate
 
     if args.frames < 1:
@@ -143,6 +149,7 @@ def from_sim_handler(args: argparse.Namespace) -> int:
 
 
 def from_waymo_handler(args: argparse.Namespace) -> int:
+    """``dadt bag from-waymo``: write the frames of a Waymo v1 ``.tfrecord`` to a bag."""
     from dadt_ros.data.waymo import read_waymo_frames
 
     return _write(args, read_waymo_frames(args.file), None, "waymo")

@@ -44,6 +44,7 @@ def add_beam_options(parser: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt beams`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "beams",
         help="find the beams of a LiDAR scan by clustering point inclinations",
@@ -61,6 +62,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt beams``: cluster a scan's points into beams and print them (and, for nuScenes
+    files, the agreement with the true ring); exit code 0."""
     import numpy as np
 
     from dadt_ros.beams import assign_beams, ring_agreement

@@ -10,6 +10,7 @@ from dadt_ros.commands._argtypes import non_negative_float, positive_float
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt bringup`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "bringup",
         help="run the detector, the adaptation node and a bag replay together",
@@ -87,6 +88,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt bringup``: check the given files, run the nodes and the replay, print the
+    summary; exit code 0 when every child exited cleanly, else 1."""
     for name in ("params", "checkpoint", "bag", "test_bag"):
         path = getattr(args, name)
         if path is not None and not path.exists():

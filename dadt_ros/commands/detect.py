@@ -11,6 +11,7 @@ from dadt_ros.compute.options import add_compute_arguments
 
 
 def frame_range(text: str) -> slice:
+    """``--frames`` as a slice (argparse type), ``START:STOP`` or a single index."""
     from dadt_ros.data.loading import parse_frame_range
 
     try:
@@ -20,6 +21,7 @@ def frame_range(text: str) -> slice:
 
 
 def unit_float(text: str) -> float:
+    """A number in [0, 1] (argparse type), for a score threshold."""
     try:
         value = float(text)
     except ValueError:
@@ -67,6 +69,7 @@ def add_model_data_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt detect`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "detect",
         help="run a detector over a KITTI-layout root and write KITTI result files",
@@ -80,6 +83,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt detect``: run the model over the frames and write one KITTI result file each."""
     from dadt_ros.data.kitti import write_label
     from dadt_ros.data.loading import load_frames
     from dadt_ros.eval.kitti_results import detections_to_kitti

@@ -12,6 +12,7 @@ from dadt_ros.compute.options import add_compute_arguments
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt doctor`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "doctor",
         help="CPU/GPU features, the device/precision/engine/threads chosen here, and a latency",
@@ -34,6 +35,8 @@ def simulated_frame():
 
 
 def measure(model, points, seconds: float) -> dict[str, float]:
+    """Latency of ``model.predict`` on ``points`` over about ``seconds`` (at least one run,
+    after a warm-up): the run count and p50, p95 and minimum in milliseconds."""
     import numpy as np
 
     model.predict([points])  # warm-up
@@ -53,6 +56,8 @@ def measure(model, points, seconds: float) -> dict[str, float]:
 
 
 def report(args: argparse.Namespace) -> dict:
+    """What ``dadt doctor`` reports, JSON-ready: CPU, GPUs, the compute choices and the
+    measured latency of the shipped model."""
     import torch
 
     from dadt_ros.compute.cpu import probe_cpu
@@ -85,6 +90,7 @@ def report(args: argparse.Namespace) -> dict:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt doctor``: print :func:`report` as lines (``--json``: as JSON); exit code 0."""
     result = report(args)
     if args.json:
         print(json.dumps(result, indent=1))
@@ -114,12 +120,14 @@ def handler(args: argparse.Namespace) -> int:
 
 
 def gpu_line(gpu: dict) -> str:
+    """The report's ``gpu:`` line: torch's CUDA build, the GPUs it sees, spconv's build."""
     cuda = f"CUDA {gpu['torch_cuda']}" if gpu["torch_cuda"] else "a CPU build"
     gpus = ", ".join(gpu["gpus"]) or "none"
     return f"gpu: torch is {cuda}; GPUs seen: {gpus}; spconv: {gpu['spconv_note']}"
 
 
 def serving_line(plan: dict) -> str:
+    """How the model is served: backend, precision, layout, device and why."""
     layout = ""
     if plan["backend"] == "torch":
         layout = ", channels-last" if plan["channels_last"] else ", NCHW"

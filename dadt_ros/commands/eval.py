@@ -22,6 +22,7 @@ _CEILING_NOTE = (
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt eval`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "eval",
         help="score a detector on labelled frames (KITTI AP R40, Waymo AP/APH)",
@@ -98,6 +99,7 @@ _MODEL_ONLY = (
 
 
 def z_shift(text: str) -> float | str:
+    """``--z-shift`` (argparse type): metres within +-10, or ``auto``."""
     if text == "auto":
         return text
     try:
@@ -214,6 +216,7 @@ def breakdowns(
 
 
 def show(result: dict, as_json: bool) -> str:
+    """The result as printed: JSON, or the AP table and any box-error breakdowns."""
     if as_json:
         return json.dumps(result)
     from dadt_ros.eval.box_errors import format_breakdown
@@ -224,6 +227,8 @@ def show(result: dict, as_json: bool) -> str:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt eval``: score the model (or, with ``--pred``, result files) on the frames and
+    print the result; exit code 0."""
     if args.pred is not None:
         given = [flag for name, flag in _MODEL_ONLY if getattr(args, name) is not None]
         if given:

@@ -19,6 +19,7 @@ if TYPE_CHECKING:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt finetune`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "finetune",
         help="finetune a pre-trained detector on ~100 labelled target frames (vanilla or DADT)",
@@ -59,6 +60,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt finetune``: finetune ``--init`` on the target frames and write the checkpoint
+    and its logs under ``--out``; exit code 0."""
     import shutil
 
     import numpy as np

@@ -7,6 +7,7 @@ from pathlib import Path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt model-card`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "model-card",
         help="write the model card of a pre-trained checkpoint (source and direct-transfer AP)",
@@ -23,6 +24,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt model-card``: write the card of ``--ckpt`` and print it; exit code 0."""
     from dadt_ros.model_card import write_card
 
     write_card(args.summary, args.ckpt, args.out)

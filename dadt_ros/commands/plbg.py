@@ -12,6 +12,7 @@ from dadt_ros.commands.beams import add_beam_options
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt plbg`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "plbg",
         help="pseudo low-beam copy of a LiDAR scan (e.g. 64 -> 32 beams)",
@@ -48,6 +49,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt plbg``: write the pseudo low-beam copy of a scan and print what was kept."""
     from dadt_ros.beams import pseudo_low_beam
     from dadt_ros.beams.scanfile import read_scan
     from dadt_ros.data.pointfiles import write_kitti_bin

@@ -8,6 +8,7 @@ from pathlib import Path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt pretrain`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "pretrain",
         help="pre-train a detector on simulated source-domain frames (Pandar40 by default)",
@@ -34,6 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt pretrain``: simulate the source domain (once), train on it and write the
+    model and its logs under ``--out``; exit code 0."""
     from dadt_ros.pretraining import PretrainPlan, run_pretraining
 
     for name in ("frames", "val_frames"):

@@ -35,6 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt record`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "record",
         help="record ROS 2 topics to a bag",
@@ -47,6 +48,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
+    """``dadt record``: record the topics to a bag until stopped (``ros_args``: the ROS
+    arguments of the console script); exit code 0."""
     from dadt_ros.nodes.recorder import RecordOptions, run_record
 
     options = RecordOptions(

@@ -9,6 +9,7 @@ from dadt_ros.commands._argtypes import positive_float, positive_int
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt render`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "render",
         help="draw bird's-eye-view PNGs of a bag's frames",
@@ -44,6 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt render``: draw the bag's frames as PNGs and say how many; exit code 0."""
     from dadt_ros.render import render_bag
 
     written, with_detections = render_bag(

@@ -112,6 +112,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt replay`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "replay",
         help="publish a bag on ROS 2 topics with its recorded timing",
@@ -124,6 +125,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
+    """``dadt replay``: publish the bag with its recorded timing (``ros_args``: the ROS
+    arguments of the console script); exit code 0."""
     from dadt_ros.nodes.replay import ReplayOptions, run_replay
 
     options = ReplayOptions(

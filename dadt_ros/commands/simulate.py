@@ -11,6 +11,7 @@ from dadt_ros.sensors import PROFILES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt simulate`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "simulate",
         help="simulate labelled LiDAR frames of a sensor into a KITTI-layout directory",
@@ -39,6 +40,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt simulate``: simulate the frames and write them in the KITTI layout; exit code 0."""
     from tqdm import tqdm
 
     from dadt_ros.sim import simulate

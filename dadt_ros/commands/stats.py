@@ -11,6 +11,7 @@ from dadt_ros.commands.detect import frame_range
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt stats`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "stats",
         help="points, sizes and intensity of the labelled objects of a KITTI-layout root",
@@ -44,6 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt stats``: measure the labelled objects of the root and print the statistics."""
     import dataclasses
 
     from dadt_ros.beams.mounting import estimate_mount_height

@@ -9,6 +9,7 @@ from dadt_ros.compute.options import add_compute_arguments
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt train`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "train",
         help="train a detector on labelled KITTI-layout data",
@@ -47,6 +48,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt train``: train the configured detector on the root and write the run under
+    ``--out``; exit code 0."""
     from dataclasses import asdict
 
     from dadt_ros.compute.device import current_device

@@ -41,6 +41,7 @@ class CpuFeatures:
         return hardware and aten and onednn
 
     def as_dict(self) -> dict[str, object]:
+        """The fields, and whether the CPU computes bf16 natively, JSON-ready."""
         return {**asdict(self), "native_bf16": self.native_bf16}
 
 

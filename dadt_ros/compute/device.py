@@ -64,6 +64,7 @@ class DeviceProbe:
     spconv_note: str
 
     def as_dict(self) -> dict[str, Any]:
+        """The fields, JSON-ready."""
         return asdict(self)
 
 
@@ -111,18 +112,22 @@ class DeviceChoice:
 
     @property
     def cuda(self) -> bool:
+        """Whether the choice is a CUDA device."""
         return self.device.startswith("cuda")
 
     @property
     def torch_device(self) -> torch.device:
+        """The choice as a ``torch.device`` (imports torch)."""
         import torch
 
         return torch.device(self.device)
 
     def as_dict(self) -> dict[str, Any]:
+        """The fields, JSON-ready."""
         return asdict(self)
 
     def summary(self) -> str:
+        """The device and why it was chosen, in one line."""
         return f"{self.device} ({self.reason})"
 
 

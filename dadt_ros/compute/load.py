@@ -74,6 +74,7 @@ class OtherLoad:
 
     @property
     def cores(self) -> int:
+        """How many cores the measurement covers (at least 1)."""
         return max(1, len(self.cpus))
 
     def _now(self) -> tuple[float, float, float] | None:
@@ -84,6 +85,8 @@ class OtherLoad:
         return self._clock(), busy, self._own_cpu_s()
 
     def sample(self) -> float | None:
+        """Cores used by other processes since the previous sample, or None when unknown
+        (the first call, or no ``/proc/stat``)."""
         now = self._now()
         if now is None:
             return None

@@ -19,6 +19,7 @@ from torch import nn
 
 
 def onnxruntime_available() -> bool:
+    """Whether ONNX Runtime and the ``onnx`` package torch's exporter needs can be imported."""
     try:
         import onnx  # noqa: F401  (torch's exporter needs it)
         import onnxruntime  # noqa: F401
@@ -90,6 +91,7 @@ class OnnxDense:
         return session
 
     def __call__(self, canvas: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The dense layers' outputs for ``canvas``, run by ONNX Runtime."""
         array = np.ascontiguousarray(canvas.detach().float().cpu().numpy())
         # as many threads as torch uses now (at most the count the engine was made for)
         session = self._session(max(1, min(self.threads, torch.get_num_threads())))

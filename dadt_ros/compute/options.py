@@ -33,6 +33,9 @@ HELP = {
 
 @dataclass(frozen=True)
 class ComputeOptions:
+    """The compute choices of a command or node: precision, dense-layer backend, threads
+    and device (``auto`` or 0: decided for the machine)."""
+
     precision: str = "auto"
     backend: str = "auto"
     threads: int = 0

@@ -24,15 +24,19 @@ _override: str = "auto"
 
 @dataclass(frozen=True)
 class PrecisionChoice:
+    """The precision chosen for the model's layers, and why."""
+
     precision: str  # "fp32" or "bf16"
     reason: str
 
     @property
     def bf16(self) -> bool:
+        """Whether the choice is bf16."""
         return self.precision == "bf16"
 
 
 def check_precision(value: str) -> str:
+    """``value`` if it is one of :data:`PRECISIONS`, else ``ValueError``."""
     if value not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {value!r}")
     return value
@@ -46,6 +50,7 @@ def set_precision_override(value: str) -> None:
 
 
 def precision_override() -> str:
+    """The precision set for this process (``auto`` when none was)."""
     return _override
 
 

@@ -24,6 +24,7 @@ WORKER_NICE = 10
 
 
 def inference_threads(cores: int | None = None) -> int:
+    """The threads inference uses on ``cores`` usable cores (default: this process's)."""
     cores = usable_cores() if cores is None else cores
     return max(1, min(cores, INFERENCE_CORES_MAX))
 
@@ -81,6 +82,7 @@ class ThreadDecision:
 
     @property
     def reason(self) -> str:
+        """Why the governor chose its thread count, in one line."""
         if self.others is None:
             return f"{self.threads} threads (no load measured yet)"
         return f"{self.threads} threads: other work uses {self.others:.1f} cores"
@@ -161,6 +163,7 @@ def govern_threads(ceiling: int | None) -> ThreadGovernor | None:
 
 
 def current_governor() -> ThreadGovernor | None:
+    """The process's thread governor, or None when none was installed."""
     return _governor
 
 

@@ -24,6 +24,8 @@ from dadt_ros.models.detector import Detector, unwrap
 
 @dataclass(frozen=True)
 class DadtWeights:
+    """The weights of the DADT loss terms, and which of them are on."""
+
     lambda_c: float = 1.0
     lambda_o: float = 1.0
     use_lc: bool = True
@@ -60,6 +62,8 @@ class DadtLoss:
         self.weights = weights
 
     def __call__(self, model: nn.Module, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
+        """The DADT loss of ``model`` on ``batch`` (detection plus the weighted teacher
+        terms) and its float logs."""
         out = model(batch)
         detector = unwrap(model)
         l_det, logs = detector.loss(out["head"], detector.build_targets(batch))

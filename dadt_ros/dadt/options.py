@@ -137,12 +137,15 @@ class Option:
 
     @property
     def default_on_node(self) -> Any:
+        """The default the adaptation node declares (the CLI's, unless the node has its own)."""
         return self.default if self.node_default is _SAME else self.node_default
 
     def to_ros(self, value: Any) -> Any:
+        """``value`` as a ROS parameter value (None becomes the option's unset marker)."""
         return self.ros_unset if value is None else value
 
     def from_ros(self, value: Any) -> Any:
+        """A ROS parameter value as the option's value (the unset marker becomes None)."""
         return None if self.optional and value == self.ros_unset else value
 
     def described(self) -> str:
@@ -509,6 +512,7 @@ class FinetuneOptions:
             raise OptionError("; ".join(found))
 
     def problems(self) -> list[str]:
+        """Every bad value of the options, one message each (empty: all valid)."""
         found = problems(self.options())
         if self.classes is not None and not all(self.class_names() or ()):
             found.append(f"classes {self.classes!r} holds an empty class name")

@@ -37,12 +37,16 @@ class FrozenTeacher(nn.Module):
 
     @property
     def bf16(self) -> bool:
+        """Whether the teacher's backbone runs in bf16."""
         return bool(self.backbone.bf16)
 
     def train(self, mode: bool = True) -> FrozenTeacher:
+        """Stay in eval mode whatever ``mode`` says: the teacher is frozen."""
         return super().train(False)  # batch norm keeps the source statistics
 
     def forward(self, batch: dict) -> torch.Tensor:
+        """The teacher's BEV features of ``batch`` (the dense layers by ONNX Runtime when an
+        engine is set)."""
         if self.engine is None:
             return self.backbone(batch)
         device = batch["points"].device

@@ -74,6 +74,7 @@ class BagSummary:
 
     @property
     def duration_s(self) -> float:
+        """Seconds between the bag's first and last message."""
         return (self.end_ns - self.start_ns) / 1e9
 
 

@@ -112,11 +112,13 @@ def quaternion_to_yaw(quaternion: np.ndarray) -> np.ndarray:
 
 
 def stamp_msg(stamp_ns: int, msg_class: MsgClass) -> Any:
+    """A ``builtin_interfaces/Time`` of ``msg_class``'s types for ``stamp_ns``."""
     sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
     return msg_class("builtin_interfaces/msg/Time")(sec=sec, nanosec=nanosec)
 
 
 def header_msg(stamp_ns: int, frame_id: str, msg_class: MsgClass) -> Any:
+    """A ``std_msgs/Header`` of ``msg_class``'s types."""
     return msg_class("std_msgs/msg/Header")(stamp=stamp_msg(stamp_ns, msg_class), frame_id=frame_id)
 
 

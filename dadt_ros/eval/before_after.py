@@ -19,14 +19,18 @@ class HeldOut:
 
     @property
     def names(self) -> list[str]:
+        """The frame ids, in order."""
         return [frame.frame_id for frame in self.frames]
 
     def labelled(self) -> HeldOut:
+        """The frames that have at least one labelled box."""
         return HeldOut([f for f in self.frames if len(f.boxes)], self.where)
 
 
 @dataclass(frozen=True)
 class ModelScore:
+    """One model's score on the held-out frames."""
+
     label: str  # "before" / "after"
     version: str
     checkpoint: Path

@@ -42,14 +42,17 @@ class Interval:
 
     @property
     def below_zero(self) -> bool:
+        """Whether the whole interval lies below zero."""
         return self.high is not None and self.high < 0
 
     def text(self, digits: int = 1) -> str:
+        """``+est [+low, +high]`` with ``digits`` decimals, or ``n/a``."""
         if self.estimate is None or self.low is None or self.high is None:
             return "n/a"
         return f"{self.estimate:+.{digits}f} [{self.low:+.{digits}f}, {self.high:+.{digits}f}]"
 
     def to_json(self) -> dict[str, float | int | None]:
+        """The interval, JSON-ready."""
         return {
             "estimate": self.estimate,
             "low": self.low,

@@ -29,13 +29,19 @@ class CameraCalib(Protocol):
     """Anything with KITTI's calibration matrices (e.g. ``dadt_ros.data.kitti.KittiCalib``)."""
 
     @property
-    def P2(self) -> np.ndarray: ...
+    def P2(self) -> np.ndarray:
+        """The left colour camera's 3 x 4 projection matrix."""
+        ...
 
     @property
-    def R0_rect(self) -> np.ndarray: ...
+    def R0_rect(self) -> np.ndarray:
+        """The 3 x 3 rectifying rotation of the reference camera."""
+        ...
 
     @property
-    def Tr_velo_to_cam(self) -> np.ndarray: ...
+    def Tr_velo_to_cam(self) -> np.ndarray:
+        """The 3 x 4 transform from LiDAR to reference camera coordinates."""
+        ...
 
 
 def lidar_to_image_matrix(calib: CameraCalib) -> np.ndarray:

@@ -54,6 +54,7 @@ class ObjectStats:
         self.frames = 0
 
     def add(self, frame: LabelledFrame) -> None:
+        """Count the points, sizes and intensities of ``frame``'s labelled objects."""
         self.frames += 1
         points = frame.points
         real = frame.boxes[:, 3:6].min(axis=1) > 0 if len(frame.boxes) else np.zeros(0, bool)
@@ -80,6 +81,7 @@ class ObjectStats:
                     self.intensity[name].append(float(np.median(mine[:, 3])))
 
     def result(self) -> dict[str, Any]:
+        """The statistics gathered so far, JSON-ready."""
         out: dict[str, Any] = {
             "frames": self.frames,
             "ground_z_m": self.ground_z,

@@ -26,7 +26,9 @@ class PointDetector(Protocol):
 
     def predict(
         self, points_list: list[Any], score_threshold: float | None = None
-    ) -> list[Detections]: ...
+    ) -> list[Detections]:
+        """Detections per cloud, those scoring under ``score_threshold`` dropped."""
+        ...
 
 
 def iter_predictions(

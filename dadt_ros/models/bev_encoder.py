@@ -74,6 +74,7 @@ class MultiScaleBev(nn.Module):
         self.out_channels = sum(upsample_filters)
 
     def forward(self, bev: torch.Tensor) -> torch.Tensor:
+        """The multi-scale BEV features of ``bev``, upsampled and concatenated."""
         outputs = []
         x = bev
         for block, upsample in zip(self.blocks, self.upsamples, strict=True):
@@ -84,4 +85,5 @@ class MultiScaleBev(nn.Module):
 
 @BEV_ENCODERS.register("multiscale")
 def build_multiscale(in_channels: int, **options) -> MultiScaleBev:
+    """The ``multiscale`` BEV encoder of a model config."""
     return MultiScaleBev(in_channels, **options)

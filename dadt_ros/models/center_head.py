@@ -103,6 +103,7 @@ class CenterHead(nn.Module):
         nn.init.constant_(self.branches["heatmap"][-1].bias, HEATMAP_BIAS)
 
     def forward(self, bev: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The head's maps (heatmap and box regressions) of the BEV features."""
         shared = self.shared(bev)
         out = {}
         for name, branch in self.branches.items():
@@ -118,6 +119,7 @@ class CenterHead(nn.Module):
     # ------------------------------------------------------------------------------- training
 
     def targets(self, batch: dict) -> dict[str, torch.Tensor]:
+        """The training targets of ``batch``'s boxes on the head's grid."""
         return build_targets(
             self.grid,
             len(self.class_names),
@@ -132,6 +134,7 @@ class CenterHead(nn.Module):
     def loss(
         self, out: dict[str, torch.Tensor], targets: dict[str, torch.Tensor]
     ) -> tuple[torch.Tensor, dict[str, float]]:
+        """The focal heatmap loss plus the weighted box regression loss, and float logs."""
         heat = focal_loss(out["heatmap"], targets["heatmap"], targets["heatmap_weight"])
         regression = torch.cat([out[name] for name in REGRESSION_OUTPUTS], dim=1)
         parts = regression_loss(regression, targets)
@@ -147,6 +150,8 @@ class CenterHead(nn.Module):
     def decode(
         self, out: dict[str, torch.Tensor], score_threshold: float | None = None
     ) -> list[Detections]:
+        """Detections per sample from the head's maps: heatmap peaks above the threshold
+        (the head's own when None; local maxima only), boxes decoded."""
         threshold = self.score_threshold if score_threshold is None else float(score_threshold)
         heat = torch.sigmoid(out["heatmap"].float())
         batch, classes, height, width = heat.shape
@@ -198,4 +203,5 @@ class CenterHead(nn.Module):
 def build_center_head(
     in_channels: int, grid: BevGrid, class_names: tuple[str, ...], **options
 ) -> CenterHead:
+    """The ``center`` dense head of a model config."""
     return CenterHead(in_channels, grid, class_names, **options)

@@ -47,6 +47,7 @@ class CheckpointMeta:
 
 
 def weights_sha256(state_dict: dict[str, torch.Tensor]) -> str:
+    """SHA-256 of a state dict's tensors, by key order, independent of device."""
     digest = hashlib.sha256()
     for key in sorted(state_dict):
         tensor = state_dict[key].detach().cpu().contiguous()

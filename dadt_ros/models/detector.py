@@ -52,6 +52,8 @@ class Backbone(nn.Module):
         self.bf16 = bf16
 
     def forward(self, batch: dict) -> torch.Tensor:
+        """The BEV features of ``batch``'s points (the 3D encoder in fp32, then the BEV
+        encoder, in bf16 when set)."""
         device = batch["points"].device
         with torch.autocast(device.type, enabled=False):
             bev = self.encoder_3d(batch)
@@ -113,6 +115,7 @@ class Detector(nn.Module):
 
     @property
     def device(self) -> torch.device:
+        """The device the weights are on."""
         return next(self.parameters()).device
 
     @property
@@ -129,6 +132,7 @@ class Detector(nn.Module):
         return self
 
     def set_precision(self, choice: PrecisionChoice) -> None:
+        """Run in ``choice``'s precision from now on."""
         self.precision = choice
         self.backbone.bf16 = choice.bf16
 
@@ -143,6 +147,7 @@ class Detector(nn.Module):
 
     @property
     def dense_engine(self) -> DenseEngine | None:
+        """The engine that runs the dense layers, or None (PyTorch)."""
         return self._dense_engine
 
     def set_dense_engine(self, engine: DenseEngine | None) -> None:
@@ -151,11 +156,14 @@ class Detector(nn.Module):
         self._dense_engine = engine
 
     def train(self, mode: bool = True) -> Detector:
+        """Set train or eval mode; training drops the dense engine (the weights will change)."""
         if mode:
             self._dense_engine = None  # weights are about to change
         return super().train(mode)
 
     def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
+        """Load weights as :meth:`torch.nn.Module.load_state_dict` does, dropping the dense
+        engine that was built for the old ones."""
         self._dense_engine = None
         return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
@@ -171,6 +179,7 @@ class Detector(nn.Module):
             return self.backbone.encoder_3d(batch)
 
     def forward(self, batch: dict) -> dict[str, Any]:
+        """The BEV features and the head's maps of ``batch``."""
         bev = self.extract_bev(batch)
         return {"bev": bev, "head": self.head(bev)}
 
@@ -186,6 +195,7 @@ class Detector(nn.Module):
             return self.dense_head(bev)
 
     def build_targets(self, batch: dict) -> dict[str, torch.Tensor]:
+        """The head's training targets of ``batch``."""
         return self.dense_head.targets(batch)
 
     def loss(
@@ -197,6 +207,7 @@ class Detector(nn.Module):
     def decode(
         self, head_out: dict[str, torch.Tensor], score_threshold: float | None = None
     ) -> list[Detections]:
+        """Detections per sample from the head's outputs."""
         return self.dense_head.decode(head_out, score_threshold)
 
     @torch.no_grad()
@@ -234,6 +245,7 @@ class Detector(nn.Module):
         self._dense_engine = None
 
     def num_parameters(self) -> dict[str, int]:
+        """Parameter counts of the backbone, the dense head and the whole model."""
         return {
             "backbone": sum(p.numel() for p in self.backbone.parameters()),
             "dense_head": sum(p.numel() for p in self.dense_head.parameters()),
@@ -241,6 +253,7 @@ class Detector(nn.Module):
 
 
 def build_detector(model_config: dict[str, Any]) -> Detector:
+    """The detector that ``model_config`` describes."""
     return Detector(model_config)
 
 

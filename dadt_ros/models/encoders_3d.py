@@ -119,9 +119,11 @@ class SecondEncoder(nn.Module):
         self.out_channels = out_channels * size_z
 
     def forward(self, batch: dict) -> torch.Tensor:
+        """The BEV features of ``batch``'s points (voxelized, then encoded)."""
         return self.encode(voxelize(batch["points"], self.grid, batch["batch_size"]))
 
     def encode(self, voxels: Voxels) -> torch.Tensor:
+        """The sparse 3D convolutions over the voxels, flattened to a BEV canvas."""
         spconv = import_spconv()
         x = spconv.SparseConvTensor(
             voxels.features, voxels.coords, list(self.grid.shape_zyx), voxels.batch_size
@@ -169,9 +171,12 @@ class PillarEncoder(nn.Module):
         self.out_channels = channels
 
     def forward(self, batch: dict) -> torch.Tensor:
+        """The BEV features of ``batch``'s points (voxelized, then encoded)."""
         return self.encode(voxelize(batch["points"], self.grid, batch["batch_size"]))
 
     def encode(self, voxels: Voxels) -> torch.Tensor:
+        """Each pillar's points through the point network, max-pooled and scattered to a
+        BEV canvas."""
         points, index = voxels.points, voxels.point_voxel
         xyz = points[:, 1:4]
         coords = voxels.coords.long()
@@ -195,9 +200,11 @@ class PillarEncoder(nn.Module):
 
 @ENCODERS_3D.register("second")
 def build_second(grid: VoxelGrid, **options) -> SecondEncoder:
+    """The ``second`` 3D encoder of a model config."""
     return SecondEncoder(grid, **options)
 
 
 @ENCODERS_3D.register("pillars")
 def build_pillars(grid: VoxelGrid, **options) -> PillarEncoder:
+    """The ``pillars`` 3D encoder of a model config."""
     return PillarEncoder(grid, **options)

@@ -43,6 +43,7 @@ class VoxelGrid:
 
     @classmethod
     def from_config(cls, point_range: list[float], voxel_size: list[float]) -> VoxelGrid:
+        """The grid of a model config's ``point_range`` and ``voxel_size``."""
         return cls(tuple(float(v) for v in point_range), tuple(float(v) for v in voxel_size))
 
     @property
@@ -56,6 +57,7 @@ class VoxelGrid:
         )
 
     def bev(self, stride: int) -> BevGrid:
+        """The BEV grid at ``stride`` (``ModelConfigError`` unless it divides the grid)."""
         _, ny, nx = self.shape_zyx
         if ny % stride or nx % stride:
             raise ModelConfigError(

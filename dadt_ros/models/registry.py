@@ -18,6 +18,8 @@ class Registry:
         self._builders: dict[str, Callable[..., Any]] = {}
 
     def register(self, name: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+        """A decorator that registers a builder under ``name`` (twice is an error)."""
+
         def add(builder: Callable[..., Any]) -> Callable[..., Any]:
             if name in self._builders:
                 raise ValueError(f"{self.kind} {name!r} is registered twice")
@@ -27,6 +29,7 @@ class Registry:
         return add
 
     def names(self) -> list[str]:
+        """The registered names, sorted."""
         return sorted(self._builders)
 
     def build(self, section: dict[str, Any], **context: Any) -> Any:

@@ -53,9 +53,11 @@ class ServingPlan:
     device: str = "cpu"
 
     def as_dict(self) -> dict[str, Any]:
+        """The fields, JSON-ready."""
         return asdict(self)
 
     def summary(self) -> str:
+        """The backend, precision, layout and why, in one line."""
         layout = (
             ""
             if self.backend != "torch"
@@ -66,6 +68,7 @@ class ServingPlan:
 
 
 def check_backend(value: str) -> str:
+    """``value`` if it is one of :data:`BACKENDS`, else ``ValueError``."""
     if value not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {value!r}")
     return value

@@ -119,6 +119,7 @@ class FrameBuffer:
 
     @classmethod
     def open(cls, directory: str | Path, capacity: int = 500) -> FrameBuffer:
+        """The buffer in ``directory``, its index read (the frames a previous process left)."""
         return cls(directory, capacity)
 
     @property
@@ -137,6 +138,7 @@ class FrameBuffer:
             return self._next_seq
 
     def stamps(self) -> list[int]:
+        """The stamps of the buffered frames, oldest first."""
         with self._lock:
             return [e["stamp_ns"] for e in self._entries]
 

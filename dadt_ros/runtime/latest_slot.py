@@ -11,6 +11,9 @@ from typing import Any
 
 
 class LatestSlot:
+    """A one-item queue that keeps the newest item: a put replaces an item not yet taken
+    (counted in ``skipped``), so a slow consumer always gets the latest frame."""
+
     def __init__(self) -> None:
         self._item: Any = None
         self._full = False
@@ -19,6 +22,7 @@ class LatestSlot:
         self.skipped = 0
 
     def put(self, item: Any) -> None:
+        """Offer ``item``, replacing the one waiting if any."""
         with self._cond:
             if self._full:
                 self.skipped += 1
@@ -36,6 +40,7 @@ class LatestSlot:
             return item
 
     def close(self) -> None:
+        """Wake every waiting consumer; the slot gives nothing more."""
         with self._cond:
             self._closed = True
             self._cond.notify_all()

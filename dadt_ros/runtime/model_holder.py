@@ -57,6 +57,8 @@ class UpdateRefused(CheckpointError):
 
 @dataclass(frozen=True)
 class LoadedModel:
+    """A model as served: the model, its version and its checkpoint's metadata."""
+
     model: Any
     version: str
     meta: CheckpointMeta | None
@@ -136,10 +138,12 @@ class ModelHolder:
 
     @property
     def current_meta(self) -> CheckpointMeta | None:
+        """The metadata of the model being served (None when it came from no checkpoint)."""
         return self._state[0].meta
 
     @property
     def previous_version(self) -> str | None:
+        """The version the last swap replaced (None before any swap)."""
         previous = self._state[1]
         return None if previous is None else previous.version
 
@@ -337,6 +341,7 @@ class InferenceWorker:
         self._thread = threading.Thread(target=self._run, name="inference", daemon=True)
 
     def start(self) -> None:
+        """Start the inference thread."""
         self._thread.start()
 
     def stop(self, timeout: float = 10.0) -> None:
@@ -347,6 +352,7 @@ class InferenceWorker:
 
     @property
     def stopping(self) -> bool:
+        """Whether :meth:`stop` was called."""
         return self._stop.is_set()
 
     def _run(self) -> None:
@@ -356,6 +362,8 @@ class InferenceWorker:
                 self.run_frame(frame)
 
     def run_frame(self, frame: Any) -> None:
+        """Infer on ``frame`` with the current model and publish the result with its
+        version; an error goes to ``on_error`` and the loop goes on."""
         model, version = self.holder.current()
         try:
             self._publish(frame, self._infer(model, frame), version)

@@ -9,6 +9,8 @@ from typing import Any
 
 @dataclass
 class MatcherCounts:
+    """What the matcher did: pairs made, and clouds and labels that expired unmatched."""
+
     matched: int = 0
     expired_clouds: int = 0
     expired_labels: int = 0
@@ -45,14 +47,17 @@ class StampMatcher:
         self._lock = threading.Lock()
 
     def add_cloud(self, stamp_ns: int, cloud: Any) -> tuple[Any, Any] | None:
+        """Add a cloud: ``(cloud, labels)`` when labels with its stamp are waiting, else None."""
         with self._lock:
             return self._add(stamp_ns, cloud, self._clouds, self._labels, cloud_first=True)
 
     def add_labels(self, stamp_ns: int, labels: Any) -> tuple[Any, Any] | None:
+        """Add labels: ``(cloud, labels)`` when a cloud with their stamp is waiting, else None."""
         with self._lock:
             return self._add(stamp_ns, labels, self._labels, self._clouds, cloud_first=False)
 
     def pending(self) -> tuple[int, int]:
+        """How many clouds and labels wait for their partner."""
         with self._lock:
             return len(self._clouds), len(self._labels)
 

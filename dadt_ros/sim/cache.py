@@ -17,6 +17,8 @@ from dadt_ros.paths import cache_dir
 
 @dataclass(frozen=True)
 class SimRecipe:
+    """How a simulated dataset is made: sensor, frame count, seed, location and scene length."""
+
     sensor: str
     frames: int
     seed: int
@@ -25,6 +27,7 @@ class SimRecipe:
 
     @property
     def name(self) -> str:
+        """The dataset's folder name under the cache, unique per recipe."""
         return f"{self.sensor}_{self.location_shift}_s{self.seed}_n{self.frames}"
 
 

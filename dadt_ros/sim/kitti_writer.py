@@ -65,6 +65,7 @@ def calib_matrices() -> dict[str, np.ndarray]:
 
 
 def calib_text() -> str:
+    """The ``calib/NNNNNN.txt`` text of every simulated frame (one fixed camera)."""
     return "".join(
         f"{key}: " + " ".join(f"{v:.12e}" for v in matrix.ravel()) + "\n"
         for key, matrix in calib_matrices().items()
@@ -183,6 +184,7 @@ class KittiWriter:
         return frame_id
 
     def close(self) -> Path:
+        """Write the split file (adding to one already there) and return the root."""
         split_file = self.root / "ImageSets" / f"{self.split}.txt"
         split_file.parent.mkdir(parents=True, exist_ok=True)
         existing = split_file.read_text().split() if split_file.is_file() else []

@@ -53,6 +53,7 @@ class RayGrid:
         self.size = self.beams * self.columns
 
     def ring(self, rays: np.ndarray) -> np.ndarray:
+        """The beam (ring) of each ray index."""
         return rays // self.columns
 
     def azimuth(self, rays: np.ndarray) -> np.ndarray:

@@ -151,12 +151,14 @@ class GroundModel:
         )  # fmt: skip
 
     def on_road(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whether each point ``(x, y)`` is on the road (or the cross street)."""
         road = (y >= self.road_y[0]) & (y <= self.road_y[1])
         if self.cross_x is not None:
             road |= (x >= self.cross_x[0]) & (x <= self.cross_x[1])
         return road
 
     def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The ground height at ``(x, y)``: the road surface, plus the curb off the road."""
         z = self.a0 + self.a1 * x + self.a2 * y + self.a3 * x * x
         return z + self.curb * ~self.on_road(x, y)
 

@@ -68,6 +68,8 @@ def azimuth_mask(points: np.ndarray, fov_deg: float) -> np.ndarray:
 
 @dataclass
 class SampledObject:
+    """One labelled object cut from a frame for copy-paste: its box, class and points."""
+
     box: np.ndarray
     label: int
     points: np.ndarray
@@ -91,6 +93,7 @@ class GroundTruthSampler:
         per_class: Sequence[int],
         min_points: int = 5,
     ) -> GroundTruthSampler:
+        """The objects of ``frames`` whose classes are in ``class_names``, with their points."""
         objects: list[list[SampledObject]] = [[] for _ in class_names]
         for frame in frames:
             for index, name in enumerate(frame.names):

@@ -46,6 +46,7 @@ class AugmentConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any] | None) -> AugmentConfig:
+        """The config of a dict (unknown keys are an error; None: the defaults)."""
         values = dict(values or {})
         unknown = set(values) - set(cls.__dataclass_fields__)
         if unknown:
@@ -96,6 +97,7 @@ class DetectionDataset(torch.utils.data.Dataset):
         return len(self.frames)
 
     def set_epoch(self, epoch: int) -> None:
+        """Seed the augmentation of the coming epoch."""
         self.epoch = int(epoch)
 
     def _cropped(self, frame: LabelledFrame) -> LabelledFrame:

@@ -15,6 +15,8 @@ import torch.distributed as dist
 
 @dataclass(frozen=True)
 class DistInfo:
+    """This process's place in a distributed run (a single process by default)."""
+
     rank: int = 0
     world_size: int = 1
     local_rank: int = 0
@@ -22,10 +24,12 @@ class DistInfo:
 
     @property
     def is_main(self) -> bool:
+        """Whether this is the process that logs and saves (rank 0)."""
         return self.rank == 0
 
     @property
     def enabled(self) -> bool:
+        """Whether more than one process trains."""
         return self.world_size > 1
 
 
@@ -67,6 +71,7 @@ def init_distributed(backend: str | None = None, device: torch.device | str = "c
 
 
 def cleanup_distributed() -> None:
+    """Leave the process group, if one was joined."""
     if dist.is_initialized():
         dist.destroy_process_group()
 

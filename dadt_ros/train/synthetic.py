@@ -92,6 +92,7 @@ def synthetic_frame(
 
 
 def synthetic_frames(count: int, seed: int = 0, **options) -> list[LabelledFrame]:
+    """``count`` random labelled frames (seeded), for tests and quick runs."""
     rng = np.random.default_rng(seed)
     return [synthetic_frame(rng, f"{index:06d}", **options) for index in range(count)]
 

@@ -31,6 +31,8 @@ LOG_FILE = "log.csv"
 
 
 class LossStrategy(Protocol):
+    """How a training step's loss is computed from the model and a batch."""
+
     def __call__(self, model: nn.Module, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
         """Loss to minimise and float logs. ``model`` may be DDP-wrapped: run the forward as
         ``model(batch)`` so gradients synchronise, and reach the detector with ``unwrap``."""
@@ -45,11 +47,13 @@ class DetectionLoss:
     """
 
     def __call__(self, model: nn.Module, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
+        """The detection loss of ``model`` on ``batch``, and float logs."""
         return self.from_outputs(model, batch, model(batch))
 
     def from_outputs(
         self, model: nn.Module, batch: dict, out: dict[str, Any]
     ) -> tuple[torch.Tensor, dict[str, float]]:
+        """The detection loss from outputs already computed, and float logs."""
         detector = unwrap(model)
         loss, logs = detector.loss(out["head"], detector.build_targets(batch))
         return loss, {"loss": float(loss.detach()), **logs}
@@ -79,6 +83,8 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any] | None, **overrides: Any) -> TrainConfig:
+        """The config of a dict plus the overrides that are not None (unknown keys are an
+        error)."""
         values = {**(values or {}), **{k: v for k, v in overrides.items() if v is not None}}
         unknown = set(values) - set(cls.__dataclass_fields__)
         if unknown:
@@ -90,6 +96,7 @@ class TrainConfig:
 
 
 def seed_everything(seed: int) -> None:
+    """Seed Python's, numpy's and torch's generators."""
     random.seed(seed)
     torch.manual_seed(seed)
 
@@ -187,17 +194,21 @@ class Trainer:
     # ---------------------------------------------------------------- extension points
 
     def compute_loss(self, model: nn.Module, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
+        """The loss of ``batch`` and its float logs (the configured strategy)."""
         return self.loss_fn(model, batch)
 
     def trainable_parameters(self) -> list[nn.Parameter]:
+        """The parameters the optimiser updates (those that require grad)."""
         return [p for p in self.model.parameters() if p.requires_grad]
 
     def build_optimizer(self) -> torch.optim.Optimizer:
+        """AdamW over the trainable parameters, with the config's rate and decay."""
         return torch.optim.AdamW(
             self.trainable_parameters(), lr=self.config.lr, weight_decay=self.config.weight_decay
         )
 
     def build_scheduler(self, optimizer: torch.optim.Optimizer, total_steps: int):
+        """The one-cycle learning-rate schedule over ``total_steps``."""
         return torch.optim.lr_scheduler.OneCycleLR(
             optimizer,
             max_lr=self.config.lr,
@@ -213,6 +224,7 @@ class Trainer:
     # ---------------------------------------------------------------- loop
 
     def train_step(self, batch: dict) -> dict[str, float]:
+        """One optimiser step on ``batch``: forward, loss, backward, clip, step; the logs."""
         if self.device.type == "cpu":
             tick_threads()  # follow the load between steps
         self.net.train()
@@ -304,6 +316,7 @@ class Trainer:
         return path
 
     def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs: weights, optimiser, schedule, epoch and step."""
         state = {
             "model": self.model.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -321,6 +334,7 @@ class Trainer:
         return state
 
     def save_state(self, path: Path) -> None:
+        """Write :meth:`state_dict` to ``path`` atomically."""
         tmp = path.with_name(path.name + ".tmp")
         torch.save(self.state_dict(), tmp)
         tmp.replace(path)

@@ -66,6 +66,7 @@ class LaserCalibration:
 
     @classmethod
     def from_message(cls, msg: dict) -> LaserCalibration:
+        """The calibration of a decoded ``LaserCalibration`` message."""
         return cls(
             name=int(msg.get("name", 0)),
             extrinsic=transform_matrix(msg.get("extrinsic"), "LaserCalibration.extrinsic"),
@@ -75,6 +76,7 @@ class LaserCalibration:
         )
 
     def to_message(self) -> dict:
+        """The calibration as a message dict for the encoder."""
         msg = {"name": self.name, "extrinsic": {"transform": self.extrinsic.ravel()}}
         if len(self.beam_inclinations):
             msg["beam_inclinations"] = self.beam_inclinations
@@ -292,6 +294,7 @@ class WaymoObjects:
         return len(self.boxes)
 
     def to_detections(self) -> Detections:
+        """The labels as :class:`~dadt_ros.data.frame.Detections`."""
         return Detections(boxes=self.boxes, names=self.names, scores=self.scores)
 
 

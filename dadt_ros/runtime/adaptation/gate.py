@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class GateDecision:
+    """Whether a run's weights are published, and why."""
+
     accepted: bool
     reason: str
 

@@ -193,10 +193,12 @@ class AdaptationManager:
 
     @property
     def running(self) -> bool:
+        """Whether a run is going."""
         with self._lock:
             return self._run is not None
 
     def frames_since_last_run(self) -> int:
+        """Frames buffered since the last run started."""
         with self._lock:
             return self.buffer.total_added - int(self._state["frames_at_last_run"])
 
