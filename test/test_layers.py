@@ -31,7 +31,12 @@ ROS_IMPORTERS = ("dadt_ros.nodes", "dadt_ros.bringup", "dadt_ros.commands._ros_e
 RESEARCH_HOOK = "dadt_ros.commands.experiment"
 #: Deliberate loops, each through one import inside a function: (importer, imported) -> why.
 #: Every entry must still exist (a stale one fails), so the list only ever names real edges.
-ALLOWED_EDGES: dict[tuple[str, str], str] = {}
+ALLOWED_EDGES: dict[tuple[str, str], str] = {
+    ("dadt_ros.data.sim_cache", "dadt_ros.sim.cache"): (
+        "the former path of the cache, kept for dadt/experiments/targets.py until it moves to "
+        "research/ (issue 23); delete both once it imports dadt_ros.sim.cache"
+    ),
+}
 
 #: ``"module:function"``, the form of a name that is imported at run time (``importlib``).
 MODULE_STRING = re.compile(r"(?:dadt_ros|research)(?:\.\w+)+:\w+")
@@ -245,7 +250,10 @@ def test_no_import_loops_between_modules():
 
 
 def test_no_import_loops_between_packages():
-    assert import_cycles(package_graph(import_graph())) == []
+    graph = import_graph()
+    for importer, imported in ALLOWED_EDGES:
+        graph[importer] = graph[importer] - {imported}
+    assert import_cycles(package_graph(graph)) == []
 
 
 def test_only_the_ros_layers_import_rclpy():

@@ -4,6 +4,7 @@ common resolution and concatenated (the RPN of SECOND and PointPillars)."""
 from __future__ import annotations
 
 from fractions import Fraction
+from typing import Any
 
 import torch
 from torch import nn
@@ -57,6 +58,7 @@ class MultiScaleBev(nn.Module):
             for _ in range(count):
                 layers += _conv_bn_relu(width, width)
             self.blocks.append(nn.Sequential(*layers))
+            deblock: list[nn.Module]
             if up == 1:
                 deblock = [nn.Conv2d(width, up_width, 1, bias=False)]
             else:
@@ -84,6 +86,6 @@ class MultiScaleBev(nn.Module):
 
 
 @BEV_ENCODERS.register("multiscale")
-def build_multiscale(in_channels: int, **options) -> MultiScaleBev:
+def build_multiscale(in_channels: int, **options: Any) -> MultiScaleBev:
     """The ``multiscale`` BEV encoder of a model config."""
     return MultiScaleBev(in_channels, **options)

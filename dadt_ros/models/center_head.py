@@ -3,6 +3,9 @@ its decoding into boxes (top-k peaks, score threshold, rotated-IoU or circle NMS
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any, cast
+
 import numpy as np
 import torch
 from torch import nn
@@ -35,12 +38,18 @@ def _pointwise_fp32(hidden: torch.Tensor, conv: nn.Conv2d) -> torch.Tensor:
     pixels = hidden.permute(0, 2, 3, 1).reshape(-1, channels)  # a view for channels-last input
     with torch.autocast(hidden.device.type, enabled=False):
         weight = conv.weight.reshape(conv.out_channels, channels)
-        out = nn.functional.linear(pixels.float(), weight.float(), conv.bias.float())
+        bias = cast(torch.Tensor, conv.bias)  # the branches' last convs have a bias
+        out = nn.functional.linear(pixels.float(), weight.float(), bias.float())
     return out.view(batch, height, width, conv.out_channels).permute(0, 3, 1, 2)
 
 
-def _per_class(value: float | list[float], class_names: tuple[str, ...], name: str) -> list[float]:
-    values = [float(value)] * len(class_names) if np.isscalar(value) else [float(v) for v in value]
+def _per_class(
+    value: float | Sequence[float], class_names: tuple[str, ...], name: str
+) -> list[float]:
+    if np.isscalar(value):
+        values = [float(cast(float, value))] * len(class_names)
+    else:
+        values = [float(v) for v in cast(Sequence[float], value)]
     if len(values) != len(class_names):
         raise ModelConfigError(f"center head: {name} needs one value per class {class_names}")
     return values
@@ -66,8 +75,8 @@ class CenterHead(nn.Module):
         top_k: int = 100,
         score_threshold: float = 0.1,
         nms: str = "rotated",
-        nms_iou: float | list[float] = 0.1,
-        circle_radius: float | list[float] = (4.0, 0.5, 1.0),
+        nms_iou: float | Sequence[float] = 0.1,
+        circle_radius: float | Sequence[float] = (4.0, 0.5, 1.0),
         shared_regression: bool = False,
     ) -> None:
         super().__init__()
@@ -100,14 +109,16 @@ class CenterHead(nn.Module):
         else:
             for name, width in REGRESSION_OUTPUTS.items():
                 self.branches[name] = _branch(shared_channels, head_channels, width)
-        nn.init.constant_(self.branches["heatmap"][-1].bias, HEATMAP_BIAS)
+        heatmap_conv = cast(nn.Conv2d, cast(nn.Sequential, self.branches["heatmap"])[-1])
+        nn.init.constant_(cast(torch.Tensor, heatmap_conv.bias), HEATMAP_BIAS)
 
     def forward(self, bev: torch.Tensor) -> dict[str, torch.Tensor]:
         """The head's maps (heatmap and box regressions) of the BEV features."""
         shared = self.shared(bev)
         out = {}
-        for name, branch in self.branches.items():
-            out[name] = _pointwise_fp32(branch[:-1](shared), branch[-1])
+        for name, module in self.branches.items():
+            branch = cast(nn.Sequential, module)
+            out[name] = _pointwise_fp32(branch[:-1](shared), cast(nn.Conv2d, branch[-1]))
         if self.shared_regression:
             box = out.pop("box")
             start = 0
@@ -118,7 +129,7 @@ class CenterHead(nn.Module):
 
     # ------------------------------------------------------------------------------- training
 
-    def targets(self, batch: dict) -> dict[str, torch.Tensor]:
+    def targets(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         """The training targets of ``batch``'s boxes on the head's grid."""
         return build_targets(
             self.grid,
@@ -201,7 +212,7 @@ class CenterHead(nn.Module):
 
 @DENSE_HEADS.register("center")
 def build_center_head(
-    in_channels: int, grid: BevGrid, class_names: tuple[str, ...], **options
+    in_channels: int, grid: BevGrid, class_names: tuple[str, ...], **options: Any
 ) -> CenterHead:
     """The ``center`` dense head of a model config."""
     return CenterHead(in_channels, grid, class_names, **options)

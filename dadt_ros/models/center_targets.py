@@ -7,6 +7,8 @@ targets at that cell are the sub-cell offset, centre z, log dimensions and sin/c
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 
 from dadt_ros.models.grid import BevGrid
@@ -107,7 +109,9 @@ def build_targets(
 
     weight = torch.ones_like(heatmap)
     if ignore_boxes is not None and ignore_boxes.shape[1] > 0:
-        flags = ignore_classes.bool() & (ignore_boxes[..., 3:5] > 0).all(-1, keepdim=True)
+        flags = cast(torch.Tensor, ignore_classes).bool() & (ignore_boxes[..., 3:5] > 0).all(
+            -1, keepdim=True
+        )
         covered = _footprint_mask(grid, ignore_boxes.float(), margin=0.5 * max(grid.cell_size))
         # (B, C, H*W): a cell is ignored for class c when any box flagged for c covers it.
         ignored = torch.einsum("bkc,bkn->bcn", flags.float(), covered.float()) > 0

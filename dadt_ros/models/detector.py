@@ -8,7 +8,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from fractions import Fraction
-from typing import Any
+from typing import Any, Protocol, cast
 
 import numpy as np
 import torch
@@ -41,6 +41,26 @@ def bf16_autocast(device: torch.device, bf16: bool) -> torch.autocast:
     return torch.autocast(device.type, dtype=torch.bfloat16)
 
 
+class DenseHead(Protocol):
+    """What the detector asks of the dense head a config names (an ``nn.Module`` too)."""
+
+    def targets(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """The training targets of ``batch``'s boxes."""
+        ...
+
+    def loss(
+        self, out: dict[str, torch.Tensor], targets: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """The loss of the head's outputs against ``targets``, and float logs."""
+        ...
+
+    def decode(
+        self, out: dict[str, torch.Tensor], score_threshold: float | None = None
+    ) -> list[Detections]:
+        """Detections per sample from the head's outputs."""
+        ...
+
+
 class Backbone(nn.Module):
     """f: ``forward(batch) -> F`` (``B x C x H x W``). The sparse 3D part always runs in fp32
     (spconv has no bf16 CPU kernels); the dense BEV encoder runs in bf16 when ``bf16``."""
@@ -51,7 +71,7 @@ class Backbone(nn.Module):
         self.bev_encoder = bev_encoder
         self.bf16 = bf16
 
-    def forward(self, batch: dict) -> torch.Tensor:
+    def forward(self, batch: dict[str, Any]) -> torch.Tensor:
         """The BEV features of ``batch``'s points (the 3D encoder in fp32, then the BEV
         encoder, in bf16 when set)."""
         device = batch["points"].device
@@ -103,7 +123,7 @@ class Detector(nn.Module):
         if self.channels_last:
             # Only the dense 2D parts: spconv weights are 5-D and have no channels-last form.
             bev_encoder.to(memory_format=torch.channels_last)
-            self.dense_head.to(memory_format=torch.channels_last)
+            self.dense_head.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
 
     def _build_head(self) -> nn.Module:
         return DENSE_HEADS.build(
@@ -125,7 +145,7 @@ class Detector(nn.Module):
 
     def _apply(self, fn: Any, recurse: bool = True) -> Detector:
         # .to()/.cuda()/.cpu() end here: the precision follows the device the weights are on.
-        super()._apply(fn, recurse)
+        super()._apply(fn, recurse)  # type: ignore[no-untyped-call]
         self.precision = choose_precision(self.precision_preference, self.device)
         self.backbone.bf16 = self.precision.bf16
         self._dense_engine = None
@@ -139,8 +159,9 @@ class Detector(nn.Module):
     def set_channels_last(self, channels_last: bool) -> None:
         """Memory format of the dense 2D parts (spconv weights are 5-D: no channels-last form)."""
         fmt = torch.channels_last if channels_last else torch.contiguous_format
-        self.backbone.bev_encoder.to(memory_format=fmt)
-        self.dense_head.to(memory_format=fmt)
+        # Module.to takes memory_format at run time; torch's stubs leave it out.
+        self.backbone.bev_encoder.to(memory_format=fmt)  # type: ignore[call-overload]
+        self.dense_head.to(memory_format=fmt)  # type: ignore[call-overload]
         self.channels_last = channels_last
 
     # ------------------------------------------------------------------------------ serving
@@ -169,21 +190,21 @@ class Detector(nn.Module):
 
     def __getstate__(self) -> dict[str, Any]:
         # Copies (teacher, EMA, pickles) never share or carry an engine bound to these weights.
-        state = super().__getstate__()
+        state: dict[str, Any] = super().__getstate__()  # type: ignore[no-untyped-call]
         state["_dense_engine"] = None
         return state
 
-    def bev_canvas(self, batch: dict) -> torch.Tensor:
+    def bev_canvas(self, batch: dict[str, Any]) -> torch.Tensor:
         """The 3D encoder's output, the dense layers' input: ``B x C x H x W``, fp32."""
         with torch.autocast(batch["points"].device.type, enabled=False):
             return self.backbone.encoder_3d(batch)
 
-    def forward(self, batch: dict) -> dict[str, Any]:
+    def forward(self, batch: dict[str, Any]) -> dict[str, Any]:
         """The BEV features and the head's maps of ``batch``."""
         bev = self.extract_bev(batch)
         return {"bev": bev, "head": self.head(bev)}
 
-    def extract_bev(self, batch: dict) -> torch.Tensor:
+    def extract_bev(self, batch: dict[str, Any]) -> torch.Tensor:
         """F = f(points): ``B x C x H x W`` on :attr:`bev_grid` (bf16 when the config says so)."""
         return self.backbone(batch)
 
@@ -194,21 +215,24 @@ class Detector(nn.Module):
         with bf16_autocast(bev.device, self.bf16):
             return self.dense_head(bev)
 
-    def build_targets(self, batch: dict) -> dict[str, torch.Tensor]:
+    def _head(self) -> DenseHead:
+        return cast(DenseHead, self.dense_head)
+
+    def build_targets(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         """The head's training targets of ``batch``."""
-        return self.dense_head.targets(batch)
+        return self._head().targets(batch)
 
     def loss(
         self, head_out: dict[str, torch.Tensor], targets: dict[str, torch.Tensor]
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """Detection loss and its components (floats, for logging)."""
-        return self.dense_head.loss(head_out, targets)
+        return self._head().loss(head_out, targets)
 
     def decode(
         self, head_out: dict[str, torch.Tensor], score_threshold: float | None = None
     ) -> list[Detections]:
         """Detections per sample from the head's outputs."""
-        return self.dense_head.decode(head_out, score_threshold)
+        return self._head().decode(head_out, score_threshold)
 
     @torch.no_grad()
     def predict(
@@ -240,7 +264,7 @@ class Detector(nn.Module):
             head = self._build_head()
         head.to(device)
         if self.channels_last:
-            head.to(memory_format=torch.channels_last)
+            head.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.dense_head = head
         self._dense_engine = None
 
@@ -260,7 +284,7 @@ def build_detector(model_config: dict[str, Any]) -> Detector:
 def unwrap(model: nn.Module) -> Detector:
     """The :class:`Detector` inside a DDP (or similar ``.module``) wrapper."""
     while not isinstance(model, Detector) and hasattr(model, "module"):
-        model = model.module
+        model = cast(nn.Module, model.module)
     if not isinstance(model, Detector):
         raise TypeError(f"expected a Detector, got {type(model).__name__}")
     return model

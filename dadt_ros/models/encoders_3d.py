@@ -11,6 +11,8 @@ z folded into channels (Yan et al., "SECOND: Sparsely Embedded Convolutional Det
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import nn
 
@@ -20,7 +22,7 @@ from dadt_ros.models.spconv_compat import import_spconv
 from dadt_ros.models.voxelize import POINT_FEATURES, Voxels, voxelize
 
 
-def _sparse_layer(spconv, conv: nn.Module, channels: int) -> nn.Module:
+def _sparse_layer(spconv: Any, conv: nn.Module, channels: int) -> nn.Module:
     # BN eps 1e-3 as in OpenPCDet; momentum 0.1 (not its 0.01) so running statistics settle within
     # the few hundred steps of few-shot fine-tuning.
     return spconv.SparseSequential(
@@ -118,7 +120,7 @@ class SecondEncoder(nn.Module):
         self.out_shape = (size_z, size_y, size_x)
         self.out_channels = out_channels * size_z
 
-    def forward(self, batch: dict) -> torch.Tensor:
+    def forward(self, batch: dict[str, Any]) -> torch.Tensor:
         """The BEV features of ``batch``'s points (voxelized, then encoded)."""
         return self.encode(voxelize(batch["points"], self.grid, batch["batch_size"]))
 
@@ -170,7 +172,7 @@ class PillarEncoder(nn.Module):
         self.bev_stride = 1
         self.out_channels = channels
 
-    def forward(self, batch: dict) -> torch.Tensor:
+    def forward(self, batch: dict[str, Any]) -> torch.Tensor:
         """The BEV features of ``batch``'s points (voxelized, then encoded)."""
         return self.encode(voxelize(batch["points"], self.grid, batch["batch_size"]))
 
@@ -199,12 +201,12 @@ class PillarEncoder(nn.Module):
 
 
 @ENCODERS_3D.register("second")
-def build_second(grid: VoxelGrid, **options) -> SecondEncoder:
+def build_second(grid: VoxelGrid, **options: Any) -> SecondEncoder:
     """The ``second`` 3D encoder of a model config."""
     return SecondEncoder(grid, **options)
 
 
 @ENCODERS_3D.register("pillars")
-def build_pillars(grid: VoxelGrid, **options) -> PillarEncoder:
+def build_pillars(grid: VoxelGrid, **options: Any) -> PillarEncoder:
     """The ``pillars`` 3D encoder of a model config."""
     return PillarEncoder(grid, **options)

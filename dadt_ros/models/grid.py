@@ -7,11 +7,15 @@ with rows (``H``) along y and columns (``W``) along x, as in OpenPCDet's ``spati
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast, overload
 
 import numpy as np
 import torch
 
 from dadt_ros.models.registry import ModelConfigError
+
+Range6 = tuple[float, float, float, float, float, float]  # x, y, z min, then x, y, z max
+Size3 = tuple[float, float, float]
 
 
 def _grid_cells(extent: float, size: float, axis: str) -> int:
@@ -27,8 +31,8 @@ def _grid_cells(extent: float, size: float, axis: str) -> int:
 class VoxelGrid:
     """``point_range`` is ``(x_min, y_min, z_min, x_max, y_max, z_max)`` in metres."""
 
-    point_range: tuple[float, float, float, float, float, float]
-    voxel_size: tuple[float, float, float]
+    point_range: Range6
+    voxel_size: Size3
 
     def __post_init__(self) -> None:
         if len(self.point_range) != 6 or len(self.voxel_size) != 3:
@@ -44,7 +48,11 @@ class VoxelGrid:
     @classmethod
     def from_config(cls, point_range: list[float], voxel_size: list[float]) -> VoxelGrid:
         """The grid of a model config's ``point_range`` and ``voxel_size``."""
-        return cls(tuple(float(v) for v in point_range), tuple(float(v) for v in voxel_size))
+        # The lengths are checked by __post_init__, whatever the config holds.
+        return cls(
+            cast(Range6, tuple(float(v) for v in point_range)),
+            cast(Size3, tuple(float(v) for v in voxel_size)),
+        )
 
     @property
     def shape_zyx(self) -> tuple[int, int, int]:
@@ -77,27 +85,33 @@ class BevGrid:
     (x, y); cell ``(row, col)`` covers ``x_min + col * cell_x`` to ``x_min + (col + 1) * cell_x``
     and likewise ``y`` for ``row``."""
 
-    point_range: tuple[float, float, float, float, float, float]
+    point_range: Range6
     cell_size: tuple[float, float]
     height: int
     width: int
 
+    @overload
+    def xy_to_cell(self, xy: torch.Tensor) -> torch.Tensor: ...
+    @overload
+    def xy_to_cell(self, xy: np.ndarray) -> np.ndarray: ...
     def xy_to_cell(self, xy: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
         """Continuous ``(col, row)`` for LiDAR ``(x, y)`` in ``(..., 2)``; ``floor`` gives the cell."""
         if isinstance(xy, torch.Tensor):
             origin = xy.new_tensor(self.point_range[:2])
             size = xy.new_tensor(self.cell_size)
-        else:
-            xy = np.asarray(xy, dtype=np.float64)
-            origin, size = np.asarray(self.point_range[:2]), np.asarray(self.cell_size)
-        return (xy[..., :2] - origin) / size
+            return (xy[..., :2] - origin) / size
+        array = np.asarray(xy, dtype=np.float64)
+        return (array[..., :2] - np.asarray(self.point_range[:2])) / np.asarray(self.cell_size)
 
+    @overload
+    def cell_to_xy(self, col_row: torch.Tensor) -> torch.Tensor: ...
+    @overload
+    def cell_to_xy(self, col_row: np.ndarray) -> np.ndarray: ...
     def cell_to_xy(self, col_row: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
         """Inverse of :meth:`xy_to_cell`; pass ``index + 0.5`` for a cell's centre."""
         if isinstance(col_row, torch.Tensor):
             origin = col_row.new_tensor(self.point_range[:2])
             size = col_row.new_tensor(self.cell_size)
-        else:
-            col_row = np.asarray(col_row, dtype=np.float64)
-            origin, size = np.asarray(self.point_range[:2]), np.asarray(self.cell_size)
-        return col_row[..., :2] * size + origin
+            return col_row[..., :2] * size + origin
+        array = np.asarray(col_row, dtype=np.float64)
+        return array[..., :2] * np.asarray(self.cell_size) + np.asarray(self.point_range[:2])

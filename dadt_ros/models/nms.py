@@ -24,7 +24,7 @@ def _inside(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     start = polygon[:, None, :, :]  # (P, 1, 4, 2)
     edge = np.roll(polygon, -1, axis=1)[:, None] - start
     side = _cross(edge, points[:, :, None, :] - start)  # (P, K, 4)
-    return (side >= -1e-7).all(axis=2)
+    return np.asarray((side >= -1e-7).all(axis=2))
 
 
 def intersection_area(corners_a: np.ndarray, corners_b: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ per-pillar max pooling are scatter reductions over the point -> voxel index, so 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -66,7 +67,7 @@ def voxelize(points: torch.Tensor, grid: VoxelGrid, batch_size: int) -> Voxels:
     return Voxels(coords, features, counts, point_voxel, points, batch_size)
 
 
-def points_to_batch(points_list: list, device: torch.device | str = "cpu") -> dict:
+def points_to_batch(points_list: list[Any], device: torch.device | str = "cpu") -> dict[str, Any]:
     """The detector's input batch from per-frame ``(N_i, >=4)`` arrays or tensors.
 
     ``batch["points"]`` is ``(sum N_i, 5)`` float32 ``(frame index, x, y, z, intensity)``.

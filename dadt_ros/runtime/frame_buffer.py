@@ -23,10 +23,14 @@ import threading
 import zipfile
 from collections import Counter
 from pathlib import Path
+from typing import IO, Any
 
 import numpy as np
 
 from dadt_ros.data.frame import LabelledFrame
+
+#: One line of the buffer's index: ``seq``, and for a stored frame ``file``, ``id``, ``stamp_ns``.
+Entry = dict[str, Any]
 
 QUARANTINE = "quarantine"
 #: The arrays of a frame file (``np.savez`` names them ``<key>.npy`` in the archive).
@@ -43,7 +47,7 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def write_frame_file(file, frame: LabelledFrame) -> None:
+def write_frame_file(file: str | Path | IO[bytes], frame: LabelledFrame) -> None:
     """The bytes of one frame file (a module function, so fault-injection tests can replace
     it with one that fails as a full disk would)."""
     np.savez(
@@ -51,7 +55,7 @@ def write_frame_file(file, frame: LabelledFrame) -> None:
         points=frame.points,
         boxes=frame.boxes,
         names=np.asarray(frame.names, dtype=str),
-        difficulty=frame.difficulty,
+        difficulty=np.asarray(frame.difficulty),  # what savez makes of it, typed
         stamp_ns=np.int64(frame.stamp_ns),
     )
 
@@ -70,7 +74,7 @@ def append_index_line(path: Path, line: str) -> None:
             raise
 
 
-def _parse_entry(line: str) -> dict | None:
+def _parse_entry(line: str) -> Entry | None:
     """An index line as a dict with an int ``seq`` (and, unless it records an eviction, a
     ``file`` name and an int ``stamp_ns``), or None when it is garbled."""
     try:
@@ -112,7 +116,7 @@ class FrameBuffer:
         self.directory.mkdir(parents=True, exist_ok=True)
         self.capacity = capacity
         self.quarantined: Counter[str] = Counter()
-        self._entries: list[dict] = []
+        self._entries: list[Entry] = []
         self._next_seq = 0
         self._lock = threading.Lock()
         self._load_index()
@@ -178,7 +182,7 @@ class FrameBuffer:
             entries = list(self._entries)
         return [self._read(e) for e in entries]
 
-    def _read(self, entry: dict) -> LabelledFrame:
+    def _read(self, entry: Entry) -> LabelledFrame:
         with np.load(self.directory / entry["file"], allow_pickle=False) as data:
             return LabelledFrame(
                 frame_id=entry["id"],
@@ -194,7 +198,7 @@ class FrameBuffer:
         for leftover in self.directory.glob(".*.tmp"):  # a write a crash cut short
             leftover.unlink(missing_ok=True)
         text = index.read_text(encoding="utf-8", errors="replace") if index.exists() else ""
-        seen: dict[int, dict] = {}
+        seen: dict[int, Entry] = {}
         garbled: list[str] = []
         lines = text.splitlines()
         for line in lines:

@@ -61,7 +61,15 @@ class StampMatcher:
         with self._lock:
             return len(self._clouds), len(self._labels)
 
-    def _add(self, stamp, item, mine, theirs, *, cloud_first):
+    def _add(
+        self,
+        stamp: int,
+        item: Any,
+        mine: dict[int, Any],
+        theirs: dict[int, Any],
+        *,
+        cloud_first: bool,
+    ) -> tuple[Any, Any] | None:
         if self._newest is not None and stamp < self._newest - self.timeout_ns:
             self.counts.clock_jumps += 1
             self._newest = stamp  # the new timeline; _expire drops the old one's items

@@ -12,7 +12,7 @@ import numpy as np
 
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.runtime.adaptation.files import link_or_copy
-from dadt_ros.runtime.frame_buffer import FrameBuffer
+from dadt_ros.runtime.frame_buffer import Entry, FrameBuffer
 
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
@@ -65,7 +65,7 @@ class AdaptationBuffer(FrameBuffer):
         parts = {"train": dest / "train", "val": dest / "val"}
         with self._lock:  # add() holds it too, so no frame is evicted mid-snapshot
             entries = list(self._entries)
-            chosen: dict[str, list[dict]] = {"train": [], "val": []}
+            chosen: dict[str, list[Entry]] = {"train": [], "val": []}
             for entry in entries:
                 chosen["val" if is_held_out(entry["seq"], val_fraction) else "train"].append(entry)
             for name, folder in parts.items():

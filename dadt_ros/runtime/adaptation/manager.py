@@ -85,7 +85,7 @@ class _Run:
     train_frames: int
     val_frames: int
     started: float = field(default_factory=time.monotonic)
-    process: subprocess.Popen | None = None
+    process: subprocess.Popen[bytes] | None = None
     log: TrainingLog = field(default_factory=TrainingLog)
     stop_reason: tuple[str, str] | None = None  # (status, reason) when the parent ends it
 
@@ -348,7 +348,7 @@ class AdaptationManager:
     def _worker_threads(self) -> int:
         return resolve_threads(self.config.worker_threads, worker_threads())
 
-    def _spawn(self, run: _Run) -> subprocess.Popen:
+    def _spawn(self, run: _Run) -> subprocess.Popen[bytes]:
         job_path = run.directory / JOB_FILE
         env = dict(os.environ)
         threads = str(self._worker_threads())
@@ -478,7 +478,7 @@ def _exit_reason(code: int | None) -> str:
     return f"worker exited with code {code} and no result"
 
 
-def _end(process: subprocess.Popen, grace_s: float = 5.0) -> None:
+def _end(process: subprocess.Popen[bytes], grace_s: float = 5.0) -> None:
     if process.poll() is None:
         process.terminate()
         try:
