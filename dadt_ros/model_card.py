@@ -14,11 +14,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
+from dadt_ros.sim.cache import SimRecipe, ensure_simulated
 
 
 @dataclass(frozen=True)
 class Domain:
+    """A domain the card scores the checkpoint on: simulated by ``recipe``, or real."""
+
     name: str
     description: str
     recipe: SimRecipe | None  # None: the real KITTI 0005 frames
@@ -140,7 +142,7 @@ def card_markdown(summary: dict[str, Any], domains: dict[str, Any]) -> str:
 
 def mounting_note(sensor: str) -> list[str]:
     """How high the training sensor sat, and how to serve the model from another height."""
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     height = PROFILES[sensor].mount_height
     return [
@@ -156,6 +158,8 @@ def mounting_note(sensor: str) -> list[str]:
 
 
 def write_card(summary_path: str | Path, checkpoint: str | Path, out: str | Path) -> dict[str, Any]:
+    """Score ``checkpoint`` on the card's domains, write the markdown card to ``out``
+    (and the metrics per domain as JSON beside it); those metrics."""
     summary = json.loads(Path(summary_path).read_text())
     domains = evaluate_domains(checkpoint)
     Path(out).write_text(card_markdown(summary, domains))

@@ -13,11 +13,14 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from dadt_ros.data.sim_cache import SimRecipe, ensure_simulated
+from dadt_ros.sim.cache import SimRecipe, ensure_simulated
 
 
 @dataclass
 class PretrainPlan:
+    """What ``dadt pretrain`` does: the model config, the simulated source domain, the
+    frames, the training settings and where the run goes."""
+
     config: str = "second_small"
     sensor: str = "pandar40"
     location_shift: float = 0.5

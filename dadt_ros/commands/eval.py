@@ -22,6 +22,7 @@ _CEILING_NOTE = (
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt eval`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "eval",
         help="score a detector on labelled frames (KITTI AP R40, Waymo AP/APH)",
@@ -36,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="kitti",
         help="kitti: 3D and BEV AP R40 per difficulty; waymo: LEVEL_1 3D AP and APH",
     )
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     teacher = parser.add_mutually_exclusive_group()
     teacher.add_argument(
@@ -98,6 +99,7 @@ _MODEL_ONLY = (
 
 
 def z_shift(text: str) -> float | str:
+    """``--z-shift`` (argparse type): metres within +-10, or ``auto``."""
     if text == "auto":
         return text
     try:
@@ -214,6 +216,7 @@ def breakdowns(
 
 
 def show(result: dict, as_json: bool) -> str:
+    """The result as printed: JSON, or the AP table and any box-error breakdowns."""
     if as_json:
         return json.dumps(result)
     from dadt_ros.eval.box_errors import format_breakdown
@@ -224,6 +227,8 @@ def show(result: dict, as_json: bool) -> str:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt eval``: score the model (or, with ``--pred``, result files) on the frames and
+    print the result; exit code 0."""
     if args.pred is not None:
         given = [flag for name, flag in _MODEL_ONLY if getattr(args, name) is not None]
         if given:
@@ -241,7 +246,7 @@ def _run_model(args: argparse.Namespace) -> int:
     from dadt_ros.eval.runner import PointDetector, predict_and_score
     from dadt_ros.models.pretrained import default_checkpoint_path
     from dadt_ros.models.serving import load_for_serving
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     frames = load_frames(args.data, split=args.split, frame_range=args.frames)
     if args.intensity is not None:

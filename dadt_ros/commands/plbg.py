@@ -12,6 +12,7 @@ from dadt_ros.commands.beams import add_beam_options
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dadt plbg`` to ``subparsers``."""
     parser = subparsers.add_parser(
         "plbg",
         help="pseudo low-beam copy of a LiDAR scan (e.g. 64 -> 32 beams)",
@@ -21,7 +22,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "and write the kept points as a KITTI float32 .bin.",
     )
     parser.add_argument("file", type=Path, help="KITTI .bin or nuScenes .pcd.bin point file")
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     keep = parser.add_mutually_exclusive_group(required=True)
     keep.add_argument("--beams", type=int, help="number of beams to keep, evenly spaced")
@@ -48,10 +49,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """``dadt plbg``: write the pseudo low-beam copy of a scan and print what was kept."""
     from dadt_ros.beams import pseudo_low_beam
     from dadt_ros.beams.scanfile import read_scan
     from dadt_ros.data.pointfiles import write_kitti_bin
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     points, _, _ = read_scan(args.file, args.format)
     start = time.perf_counter()

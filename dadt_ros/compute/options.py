@@ -33,6 +33,9 @@ HELP = {
 
 @dataclass(frozen=True)
 class ComputeOptions:
+    """The compute choices of a command or node: precision, dense-layer backend, threads
+    and device (``auto`` or 0: decided for the machine)."""
+
     precision: str = "auto"
     backend: str = "auto"
     threads: int = 0
@@ -60,7 +63,7 @@ def add_compute_arguments(parser: argparse.ArgumentParser, serving: bool = True)
 
 
 def device_argument(text: str) -> str:
-    """argparse ``type=`` for ``--device``: the value checked, not yet resolved."""
+    """Argparse ``type=`` for ``--device``: the value checked, not yet resolved."""
     try:
         return check_device(text)
     except DeviceError as exc:

@@ -1,5 +1,5 @@
 """The AP of models before and after an adaptation on named held-out frames: the score the
-adaptation gate validates with (:func:`dadt_ros.dadt.tuner.validation_score`)."""
+adaptation gate validates with (:func:`dadt_ros.eval.runner.mean_class_ap`)."""
 
 from __future__ import annotations
 
@@ -19,14 +19,18 @@ class HeldOut:
 
     @property
     def names(self) -> list[str]:
+        """The frame ids, in order."""
         return [frame.frame_id for frame in self.frames]
 
     def labelled(self) -> HeldOut:
+        """The frames that have at least one labelled box."""
         return HeldOut([f for f in self.frames if len(f.boxes)], self.where)
 
 
 @dataclass(frozen=True)
 class ModelScore:
+    """One model's score on the held-out frames."""
+
     label: str  # "before" / "after"
     version: str
     checkpoint: Path
@@ -38,7 +42,7 @@ def held_out_scores(
 ) -> list[ModelScore]:
     """``(label, version, checkpoint)`` each scored on the labelled frames of ``held_out``
     (mean over classes: KITTI moderate 3D AP R40, or Waymo LEVEL_1 AP)."""
-    from dadt_ros.dadt.tuner import validation_score
+    from dadt_ros.eval.runner import mean_class_ap
     from dadt_ros.models.checkpoint import load_checkpoint
 
     frames = held_out.labelled().frames
@@ -47,5 +51,5 @@ def held_out_scores(
     scores = []
     for label, version, path in models:
         model, _ = load_checkpoint(path)
-        scores.append(ModelScore(label, version, path, validation_score(model, frames, metric)))
+        scores.append(ModelScore(label, version, path, mean_class_ap(model, frames, metric)))
     return scores

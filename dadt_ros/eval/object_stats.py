@@ -31,7 +31,7 @@ def _summary(values: Sequence[float] | np.ndarray) -> dict[str, float] | None:
         return None
     arr = np.asarray(values, dtype=float)
     return {
-        "n": int(len(arr)),
+        "n": len(arr),
         "median": float(np.median(arr)),
         "mean": float(arr.mean()),
         "p10": float(np.percentile(arr, 10)),
@@ -54,6 +54,7 @@ class ObjectStats:
         self.frames = 0
 
     def add(self, frame: LabelledFrame) -> None:
+        """Count the points, sizes and intensities of ``frame``'s labelled objects."""
         self.frames += 1
         points = frame.points
         real = frame.boxes[:, 3:6].min(axis=1) > 0 if len(frame.boxes) else np.zeros(0, bool)
@@ -80,6 +81,7 @@ class ObjectStats:
                     self.intensity[name].append(float(np.median(mine[:, 3])))
 
     def result(self) -> dict[str, Any]:
+        """The statistics gathered so far, JSON-ready."""
         out: dict[str, Any] = {
             "frames": self.frames,
             "ground_z_m": self.ground_z,
@@ -94,7 +96,7 @@ class ObjectStats:
                 label = f"{RANGE_BINS[i]:g}-{RANGE_BINS[i + 1]:g} m"
                 bins[label] = _summary(self.points[c].get(i, []))
             out["classes"][c] = {
-                "objects": int(len(dims)),
+                "objects": len(dims),
                 "length_m": _summary(dims[:, 0]),
                 "width_m": _summary(dims[:, 1]),
                 "height_m": _summary(dims[:, 2]),

@@ -9,6 +9,8 @@ from typing import Any
 
 @dataclass
 class MatcherCounts:
+    """What the matcher did: pairs made, and clouds and labels that expired unmatched."""
+
     matched: int = 0
     expired_clouds: int = 0
     expired_labels: int = 0
@@ -45,18 +47,29 @@ class StampMatcher:
         self._lock = threading.Lock()
 
     def add_cloud(self, stamp_ns: int, cloud: Any) -> tuple[Any, Any] | None:
+        """Add a cloud: ``(cloud, labels)`` when labels with its stamp are waiting, else None."""
         with self._lock:
             return self._add(stamp_ns, cloud, self._clouds, self._labels, cloud_first=True)
 
     def add_labels(self, stamp_ns: int, labels: Any) -> tuple[Any, Any] | None:
+        """Add labels: ``(cloud, labels)`` when a cloud with their stamp is waiting, else None."""
         with self._lock:
             return self._add(stamp_ns, labels, self._labels, self._clouds, cloud_first=False)
 
     def pending(self) -> tuple[int, int]:
+        """How many clouds and labels wait for their partner."""
         with self._lock:
             return len(self._clouds), len(self._labels)
 
-    def _add(self, stamp, item, mine, theirs, *, cloud_first):
+    def _add(
+        self,
+        stamp: int,
+        item: Any,
+        mine: dict[int, Any],
+        theirs: dict[int, Any],
+        *,
+        cloud_first: bool,
+    ) -> tuple[Any, Any] | None:
         if self._newest is not None and stamp < self._newest - self.timeout_ns:
             self.counts.clock_jumps += 1
             self._newest = stamp  # the new timeline; _expire drops the old one's items

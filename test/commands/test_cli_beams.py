@@ -103,7 +103,7 @@ def test_plbg_writes_the_kept_points(
 def test_plbg_azimuth_stride_and_text(
     kitti_file: tuple[Path, np.ndarray], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    path, ring = kitti_file
+    path, _ring = kitti_file
     target = tmp_path / "low.bin"
     argv = ["plbg", str(path), "--beams", "16", "--out", str(target), "--azimuth-stride", "3"]
     assert main(argv) == 0
@@ -148,7 +148,7 @@ def test_plbg_on_a_real_kitti_frame(
 def test_plbg_matched_to_a_source_sensor_on_a_real_kitti_frame(
     kitti_0005: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     source = kitti_0005 / "training" / "velodyne" / "000042.bin"
     target = tmp_path / "matched.bin"

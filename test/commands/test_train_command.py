@@ -3,22 +3,13 @@ import sys
 import types
 
 import pytest
-import torch
 import yaml
 
 from dadt_ros.commands import train
 from dadt_ros.models import load_checkpoint
 from dadt_ros.train.synthetic import synthetic_frames, tiny_model_config
 
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """One intra-op thread: on a shared, oversubscribed CPU two OpenMP threads run several times
-    slower than one (measured 60 ms vs 400-1900 ms per training step here)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def run_train(argv: list[str]) -> int:
@@ -60,7 +51,7 @@ def test_train_writes_a_loadable_checkpoint_and_resumes(tmp_path, tiny_config, f
     assert run_train(args) == 0
     assert fake_kitti[0]["split"] == "train" and fake_kitti[0]["fov_only"] is False
     assert "trained 2 epochs on 4 frames" in capsys.readouterr().out
-    model, meta = load_checkpoint(out / "model_last.pt")
+    _model, meta = load_checkpoint(out / "model_last.pt")
     assert meta.sensor == "sim-vlp16" and meta.config["train"]["epochs"] == 2
     assert meta.data_summary["objects"] == {"Car": 8, "Cyclist": 4, "Pedestrian": 4}
     assert run_train(args + ["--resume"]) == 0

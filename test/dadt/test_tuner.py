@@ -52,7 +52,7 @@ def test_teacher_mask_rides_through_augmentation_into_the_batch(target_frames):
 
 def test_split_is_seeded_and_disjoint(target_frames):
     a_train, a_val = split_frames(target_frames, 0.34, seed=1)
-    b_train, b_val = split_frames(target_frames, 0.34, seed=1)
+    _b_train, b_val = split_frames(target_frames, 0.34, seed=1)
     assert [f.frame_id for f in a_val] == [f.frame_id for f in b_val] and len(a_val) == 2
     assert not {f.frame_id for f in a_train} & {f.frame_id for f in a_val}
     with pytest.raises(ValueError):
@@ -108,7 +108,7 @@ def test_ema_run_validates_the_average_and_moves_off_the_start(pretrained, targe
 
 
 def test_match_plbg_uses_the_source_sensors_elevations(target_frames):
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     match = FinetuneConfig(method="dadt", plbg_select="match")
     assert source_elevations(match, "vlp16") == PROFILES["vlp16"].elevations_deg
@@ -137,7 +137,7 @@ def test_match_plbg_uses_the_source_sensors_elevations(target_frames):
 
 def test_teacher_height_align_shifts_only_the_teachers_cloud(pretrained, target_frames, tmp_path):
     from dadt_ros.dadt.tuner import teacher_z_shift
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     frames = target_frames[:2]
     off = FinetuneConfig(method="dadt", teacher_height="off")

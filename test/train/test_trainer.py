@@ -8,15 +8,7 @@ from dadt_ros.models import build_detector, load_checkpoint
 from dadt_ros.train import DetectionDataset, DetectionLoss, TrainConfig, Trainer
 from dadt_ros.train.synthetic import TINY_POINT_RANGE, synthetic_frames, tiny_model_config
 
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """One intra-op thread: on a shared, oversubscribed CPU two OpenMP threads run several times
-    slower than one (measured 60 ms vs 400-1900 ms per training step here)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 FRAME_OPTIONS = {"x_range": (3, 23), "y_range": (-10, 10), "ground_points": 3000}
@@ -53,7 +45,7 @@ def test_loss_decreases_and_outputs_are_written(tmp_path, frames):
         "epoch_003.pt",
         "epoch_004.pt",
     ]
-    model, meta = load_checkpoint(tmp_path / "model_last.pt")
+    _model, meta = load_checkpoint(tmp_path / "model_last.pt")
     assert meta.extra["epoch"] == 4 and meta.sensor == "synthetic"
     assert meta.data_summary["num_frames"] == 4
     with (tmp_path / "log.csv").open() as f:
