@@ -104,7 +104,7 @@ def test_governor_sets_each_calling_thread_once():
 
 
 def test_no_sample_keeps_the_count(monkeypatch):
-    governor, applied, clock = _governor([None, None])
+    governor, _applied, clock = _governor([None, None])
     for step in range(3):
         clock[0] = float(step)
         assert governor.tick() == 2
