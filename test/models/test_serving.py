@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from dadt_ros.compute.onnx_dense import onnxruntime_available
+from dadt_ros.compute.precision import PrecisionChoice
 from dadt_ros.models import build_detector, points_to_batch, serving
 from dadt_ros.train.synthetic import synthetic_frames, tiny_model_config
 
@@ -23,6 +24,8 @@ def detector():
     model = build_detector(tiny_model_config("pillars")).eval()
     with torch.no_grad():  # a trained-looking head: scores spread across the threshold
         model.dense_head.branches["heatmap"][-1].bias.fill_(0.0)
+    # fp32 on every CPU (auto takes bf16 where the CPU has it): the engines are compared in fp32
+    model.set_precision(PrecisionChoice("fp32", "fp32 for the comparison"))
     return model
 
 

@@ -21,7 +21,9 @@ def detector():
 def test_a_cpu_plan_says_where_it_runs(detector, tmp_path):
     plan = serving.prepare_for_inference(detector, "torch", threads=1, device="cpu")
     assert plan.device == "cpu" and detector.device == torch.device("cpu")
-    assert plan.summary().startswith("torch fp32") and "1 threads" in plan.summary()
+    # fp32 or bf16 as this CPU has it (never assumed)
+    assert plan.summary().startswith(f"torch {plan.precision}") and "1 threads" in plan.summary()
+    assert plan.precision == detector.precision.precision
     # plans cached before the device field existed still read back
     old = {k: v for k, v in plan.as_dict().items() if k != "device"}
     assert serving.ServingPlan(**old).device == "cpu"
