@@ -1,7 +1,10 @@
-"""A ROS 2 workspace holding this repository: ``colcon build`` builds dadt_interfaces, the
-vision_msgs subset and dadt_ros, and after ``source install/setup.bash`` the messages import,
-the console scripts that ``ros2 run dadt_ros ...`` starts resolve, and the installed package
-finds its files through the ament index (not the source tree)."""
+"""A ROS 2 workspace holding this repository: after ``scripts/link_interfaces.sh`` a plain
+``colcon build`` builds dadt_interfaces and dadt_ros, and after ``source install/setup.bash`` the
+messages import, the console scripts that ``ros2 run dadt_ros ...`` starts resolve, and the
+installed package finds its files through the ament index (not the source tree). The venv is the
+underlay and has vision_msgs (scripts/setup_env.sh built it): the bundled subset is not linked, and
+a link left from before builds nothing, so vision_msgs comes from the underlay
+(test/test_workspace_discovery.py tests the discovery rules fast)."""
 
 from __future__ import annotations
 
@@ -17,8 +20,6 @@ from dadt_ros.paths import REPO_DIR
 
 VENV_BIN = Path(sys.executable).parent
 COLCON = shutil.which("colcon", path=f"{VENV_BIN}{os.pathsep}{os.environ.get('PATH', '')}")
-BASE_PATHS = ["--base-paths", "src", "src/*/interfaces"]  # the documented workspace form
-PACKAGES = {"dadt_interfaces", "vision_msgs", "tf2_msgs", "dadt_ros"}
 SCALE = float(os.environ.get("DADT_TEST_TIMEOUT_SCALE", "3"))
 
 pytestmark = pytest.mark.skipif(
@@ -87,24 +88,18 @@ def sourced(ws: Path, command: str, timeout: float = 120) -> str:
     return done.stdout
 
 
-def test_colcon_finds_the_interface_packages(tmp_path):
-    ws = tmp_path / "ws"
-    copy_checkout(ws / "src" / "dadt_ros")
-    # The crawl stops at the package root: a bare `colcon list` finds dadt_ros alone ...
-    assert colcon(ws, "list", "--names-only", timeout=60).split() == ["dadt_ros"]
-    # ... the documented base paths find all three, and in the checkout colcon_defaults.yaml does.
-    assert set(colcon(ws, "list", "--names-only", *BASE_PATHS, timeout=60).split()) == PACKAGES
-    checkout = ws / "src" / "dadt_ros"
-    assert set(colcon(checkout, "list", "--names-only", timeout=60).split()) == PACKAGES
-
-
 INSTALLED_CHECK = """
 import dadt_interfaces.msg, vision_msgs.msg, dadt_ros
 from dadt_ros.data.ros_types import typestore
 from dadt_ros.paths import cache_dir, config_dir, in_checkout, share_dir
 ws = {ws!r}
-for module in (dadt_ros, dadt_interfaces.msg, vision_msgs.msg):
+for module in (dadt_ros, dadt_interfaces.msg):
     assert module.__file__.startswith(ws + "/install/"), module.__file__
+# the bundled vision_msgs stepped aside: the underlay's is imported and indexed
+import sys
+from ament_index_python import get_package_prefix
+assert vision_msgs.msg.__file__.startswith(sys.prefix + "/"), vision_msgs.msg.__file__
+assert get_package_prefix("vision_msgs") == sys.prefix, get_package_prefix("vision_msgs")
 assert not in_checkout()
 assert str(share_dir()) == ws + "/install/dadt_ros/share/dadt_ros", share_dir()
 for name in ("inference_node.yaml", "adaptation_node.yaml", "fastdds_shm.xml"):
@@ -126,10 +121,22 @@ print(" ".join(sorted(e.name for e in scripts)))
 def test_workspace_build_installs_messages_nodes_and_files(tmp_path):
     ws = tmp_path / "ws"
     copy_checkout(ws / "src" / "dadt_ros")
+    linked = subprocess.run(
+        ["bash", str(ws / "src" / "dadt_ros" / "scripts" / "link_interfaces.sh")],
+        env=build_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    assert "vision_msgs: installed in" in linked.stdout, linked.stdout
+    # a link made before the underlay had vision_msgs: colcon builds it, and it builds nothing
+    (ws / "src" / "vision_msgs").symlink_to("dadt_ros/interfaces/vision_msgs")
+    listed = colcon(ws, "list", "--names-only", timeout=60).split()
+    assert set(listed) == {"dadt_ros", "dadt_interfaces", "vision_msgs"}, listed
     colcon(
         ws,
         "build",
-        *BASE_PATHS,
         "--parallel-workers",
         "1",
         "--cmake-args",

@@ -11,6 +11,19 @@ foreach(_prefix IN LISTS _prefixes)
   get_filename_component(_own "${CMAKE_INSTALL_PREFIX}" REALPATH)
   if(NOT _prefix STREQUAL _own AND EXISTS "${_prefix}/share/tf2_msgs/package.xml")
     message(STATUS "using the installed tf2_msgs in ${_prefix}; building none")
+    # An earlier install of this subset into our prefix would still shadow it: remove that one
+    # (only when its package.xml is this subset's, never another copy of the package).
+    install(CODE "
+      set(_own \"\$ENV{DESTDIR}${CMAKE_INSTALL_PREFIX}\")
+      if(EXISTS \"\${_own}/share/tf2_msgs/package.xml\")
+        file(READ \"\${_own}/share/tf2_msgs/package.xml\" _manifest)
+        if(_manifest MATCHES \"dadt_ros developers\")
+          file(GLOB _stale \"\${_own}/share/ament_index/resource_index/*/tf2_msgs\"
+            \"\${_own}/lib/libtf2_msgs__*\" \"\${_own}/lib/python*/site-packages/tf2_msgs\")
+          file(REMOVE_RECURSE \${_stale} \"\${_own}/include/tf2_msgs\" \"\${_own}/share/tf2_msgs\")
+          message(STATUS \"removed the earlier install of the tf2_msgs subset from \${_own}\")
+        endif()
+      endif()")
     return()
   endif()
 endforeach()
