@@ -39,6 +39,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection3DArray
 
+from dadt_ros.compute.device import DeviceChoice, choose_device
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.ros_types import msg_to_boxes
 from dadt_ros.nodes.adapt_action import AdaptActionServer
@@ -57,6 +58,7 @@ from dadt_ros.nodes.inputs import (
     checkpoint_path,
     declare_parameters,
     decode_cloud,
+    device_values,
 )
 from dadt_ros.nodes.lifecycle import ManagedNode, check_choices, run_managed
 from dadt_ros.nodes.qos import cloud_qos, detections_qos, model_update_qos
@@ -120,6 +122,7 @@ class AdaptationNode(ManagedNode):
         super().__init__(NODE_NAME, **kwargs)
         self.config = declare_parameters(self, PARAMETERS)
         self.manager: AdaptationManager | None = None
+        self.device: DeviceChoice | None = None  # what the device parameter resolved to
         self._lock = threading.Lock()
         # Kinds: cloud, labels, frame (matched, but could not be persisted).
         self.rejections = Rejections(self.get_logger())
@@ -151,6 +154,11 @@ class AdaptationNode(ManagedNode):
     def _configure(self) -> None:
         check_choices(self.config, SHARED_CHOICES, AdaptationConfigError)
         settings = AdaptationConfig.from_parameters(self.config)
+        # Resolved here: an unavailable cuda fails configure with its reason (DeviceError, a
+        # ValueError), not each run later, and every run trains where the diagnostics say.
+        self.device = choose_device(settings.device)
+        settings = dataclasses.replace(settings, device=self.device.device)
+        self.get_logger().info(f"device {self.device.summary()}")
         buffer_dir = Path(self.config["buffer_dir"] or cache_dir() / "adaptation" / "buffer")
         self.buffer = AdaptationBuffer(buffer_dir.expanduser(), self.config["buffer_capacity"])
         self._buffered_stamps = set(self.buffer.stamps())
@@ -231,7 +239,7 @@ class AdaptationNode(ManagedNode):
         if self.tf is not None:
             self.tf.destroy()
             self.tf = None
-        self.manager, self.action = None, None
+        self.manager, self.action, self.device = None, None, None
         if self.update_pub is not None:
             self.destroy_lifecycle_publisher(self.update_pub)
         for service in self._configured_services:
@@ -444,6 +452,7 @@ class AdaptationNode(ManagedNode):
                 val_fraction=self.config["val_fraction"],
                 metric=self.config["metric"],
                 base_checkpoint=str(self.runs.base_checkpoint),
+                **device_values(self.device),
             )
         last = out.get("last_run") or {}
         out["last_metrics"] = {

@@ -10,7 +10,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 
 from dadt_ros.compute.threads import WORKER_NICE
 from dadt_ros.dadt.options import node_parameters
-from dadt_ros.nodes.inputs import SHARED_PARAMETERS
+from dadt_ros.nodes.inputs import SHARED_PARAMETERS, option_parameter
 from dadt_ros.nodes.lifecycle import parameter_descriptor
 
 #: name -> (default, descriptor); all read-only (a run's settings are fixed when it starts).
@@ -88,17 +88,7 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
             int_range=(0, 19),
         ),
     ),
-    # The finetuning options (method, head, steps, ...): dadt_ros.dadt.options declares them.
-    **{
-        name: (
-            parameter.default,
-            parameter_descriptor(
-                parameter.description,
-                float_range=parameter.float_range,
-                int_range=parameter.int_range,
-                choices=parameter.choices,
-            ),
-        )
-        for name, parameter in node_parameters().items()
-    },
+    # The finetuning options (method, head, steps, device, ...): dadt_ros.dadt.options declares
+    # them.
+    **{name: option_parameter(name) for name in node_parameters()},
 }

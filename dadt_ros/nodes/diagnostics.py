@@ -199,6 +199,9 @@ def adaptation_values(status: dict[str, Any]) -> dict[str, str]:
         "unmatched_labels": str(status["unmatched"]["labels"]),
         "updates_published": str(status["updates_published"]),
         "last_metrics": json.dumps(status["last_metrics"]),
+        "device": status["device"],
+        "device_requested": status["device_requested"],
+        "device_reason": status["device_reason"],
     }
 
 

@@ -40,7 +40,8 @@ from vision_msgs.msg import Detection3DArray
 from visualization_msgs.msg import MarkerArray
 
 from dadt_ros.beams.mounting import HeightShiftedModel
-from dadt_ros.compute.options import BACKENDS, HELP, ComputeOptions, apply_compute_options
+from dadt_ros.compute.device import DeviceChoice
+from dadt_ros.compute.options import BACKENDS, HELP
 from dadt_ros.compute.precision import PRECISIONS
 from dadt_ros.compute.threads import INFERENCE_CORES_MAX, inference_threads
 from dadt_ros.data.frame import Detections
@@ -57,10 +58,14 @@ from dadt_ros.nodes.inputs import (
     SHARED_CHOICES,
     SHARED_PARAMETERS,
     CloudRejected,
+    ComputeParameterError,
     Rejections,
+    apply_node_compute,
     checkpoint_path,
     declare_parameters,
     decode_cloud,
+    device_values,
+    option_parameter,
 )
 from dadt_ros.nodes.lifecycle import ManagedNode, check_choices, parameter_descriptor, run_managed
 from dadt_ros.nodes.markers import detections_to_markers, marker_lifetime_s
@@ -110,6 +115,7 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         0.3,
         parameter_descriptor("Minimum detection score", float_range=(0.0, 1.0), read_only=False),
     ),
+    "device": option_parameter("device"),  # the adaptation node's, from the same definition
     "precision": ("auto", parameter_descriptor(HELP["precision"], choices=PRECISIONS)),
     "backend": ("auto", parameter_descriptor(HELP["backend"], choices=BACKENDS)),
     "threads": (
@@ -179,13 +185,14 @@ class InferenceNode(ManagedNode):
     unsubscribes, ``cleanup`` and ``shutdown`` stop the threads and drop the model.
     :meth:`close` does what ``shutdown`` does; call it before destroying the node."""
 
-    CONFIGURE_ERRORS = (InferenceConfigError, CheckpointError, OSError)
+    CONFIGURE_ERRORS = (InferenceConfigError, ComputeParameterError, CheckpointError, OSError)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.config = declare_parameters(self, PARAMETERS)
         self.checkpoint_path = checkpoint_path(self.config)
         self.holder: ModelHolder | None = None
+        self.device: DeviceChoice | None = None  # what the device parameter resolved to
         self.worker: InferenceWorker | None = None
         self.updates: ModelUpdates | None = None
         self.latency = LatencyStats()
@@ -221,10 +228,9 @@ class InferenceNode(ManagedNode):
 
     def _configure(self) -> None:
         check_choices(self.config, SHARED_CHOICES, InferenceConfigError)
-        compute = ComputeOptions(
-            self.config["precision"], self.config["backend"], int(self.config["threads"])
-        )
-        self.get_logger().info(apply_compute_options(compute, inference_threads()))
+        # A device it cannot have (or a bad value) fails configure here, with the reason.
+        self.device, compute = apply_node_compute(self.config, inference_threads())
+        self.get_logger().info(compute)
         self.holder = ModelHolder.from_checkpoint(self.checkpoint_path)
         reliable = detections_qos()
         self.detections_pub = self.create_lifecycle_publisher(
@@ -296,7 +302,7 @@ class InferenceNode(ManagedNode):
         self._configured_publishers, self._configured_services = [], []
         if self.tf is not None:
             self.tf.destroy()
-        self.tf, self.holder = None, None
+        self.tf, self.holder, self.device = None, None, None
         self._mount_heights = {}
 
     # --------------------------------------------------------------------- clouds
@@ -427,6 +433,7 @@ class InferenceNode(ManagedNode):
                 "tf_unavailable": str(self.tf_unavailable),
                 "tf_newest_fallbacks": str(sum(tf_fallbacks.values())),
                 "compute": serving_summary(holder.current()[0]),
+                **device_values(self.device),
             }
         values.update({f"rejected/{reason}": str(n) for reason, n in rejected.items()})
         values["dropped"] = str(sum(dropped.values()))

@@ -18,6 +18,8 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
+from dadt_ros.compute.device import DeviceChoice, current_device
+from dadt_ros.compute.options import ComputeOptions, apply_compute_options
 from dadt_ros.nodes.lifecycle import declare_autostart, parameter_descriptor
 from dadt_ros.nodes.qos import CLOUD_QOS_NAMES
 from dadt_ros.pointcloud import PointCloudError, XyziInfo, cloud_to_xyzi
@@ -55,6 +57,56 @@ SHARED_PARAMETERS: Parameters = {
         parameter_descriptor("Checkpoint to start from; '' for the shipped model"),
     ),
 }
+
+
+def option_parameter(name: str) -> tuple[Any, ParameterDescriptor]:
+    """Option ``name`` of the one options table (:mod:`dadt_ros.dadt.options`, which the CLI
+    reads too) as a read-only node parameter: its node default, description, range, choices."""
+    from dadt_ros.dadt.options import node_parameters
+
+    parameter = node_parameters()[name]
+    return parameter.default, parameter_descriptor(
+        parameter.description,
+        float_range=parameter.float_range,
+        int_range=parameter.int_range,
+        choices=parameter.choices,
+    )
+
+
+class ComputeParameterError(ValueError):
+    """A compute parameter (device, precision, backend, threads) this node cannot use here."""
+
+
+def apply_node_compute(config: dict[str, Any], default_threads: int) -> tuple[DeviceChoice, str]:
+    """Make this process use a node's ``device``, ``precision``, ``backend`` and ``threads``
+    parameters (threads 0: ``default_threads``): the device chosen, and the line that says what
+    was chosen and why, for the log. A bad value or an unavailable ``cuda`` raises
+    :class:`ComputeParameterError` with the reason, before anything changes."""
+    try:
+        options = ComputeOptions(
+            precision=config["precision"],
+            backend=config.get("backend", "auto"),
+            threads=int(config.get("threads", 0)),
+            device=config["device"],
+        )
+        line = apply_compute_options(options, default_threads)
+    except ValueError as exc:  # DeviceError among them
+        raise ComputeParameterError(str(exc)) from exc
+    return current_device(), line
+
+
+def device_values(choice: DeviceChoice | None) -> dict[str, str]:
+    """The ``device`` diagnostics of a node: what its ``device`` parameter resolved to on
+    configure (``cpu``, ``cuda:N``; '' before), what was asked and why that device."""
+    if choice is None:
+        return {"device": "", "device_requested": "", "device_reason": ""}
+    return {
+        "device": choice.device,
+        "device_requested": choice.requested,
+        "device_reason": choice.reason,
+    }
+
+
 #: The choices :func:`check_choices` enforces for the shared parameters.
 SHARED_CHOICES: dict[str, tuple[str, ...]] = {
     "qos": CLOUD_QOS_NAMES,

@@ -600,6 +600,7 @@ class AdaptationManager:
             "threads": self._worker_threads(),
             "nice": self.config.worker_nice,
             "precision": self.config.precision,
+            "device": self.config.device,
             "tuner": self.tuner,
             "scorer": self.scorer,
         }

@@ -115,7 +115,11 @@ def run_worker(job_path: str | Path) -> int:
         os.nice(int(job["nice"]))
     from dadt_ros.compute.options import ComputeOptions, apply_compute_options
 
-    compute = ComputeOptions(precision=job.get("precision", "auto"), threads=int(job["threads"]))
+    compute = ComputeOptions(
+        precision=job.get("precision", "auto"),
+        threads=int(job["threads"]),
+        device=job.get("device", "auto"),
+    )
     print(apply_compute_options(compute, int(job["threads"])), flush=True)
     try:
         outcome = _train(job)

@@ -127,5 +127,8 @@ def test_the_documented_adaptation_keys_are_the_reported_ones():
         "unmatched": {"clouds": 0, "labels": 0},
         "updates_published": 0,
         "last_metrics": {},
+        "device": "cpu",
+        "device_requested": "auto",
+        "device_reason": "auto: torch 2 is a CPU build",
     }
     assert reported_keys(adaptation_values(status)) == documented_keys("dadt_adaptation")
