@@ -47,6 +47,7 @@ def feedback_of(status: dict[str, Any], steps: int) -> Adapt.Feedback:
 
 
 def result_of(outcome: RunOutcome) -> Adapt.Result:
+    """The ``Adapt`` action result of a finished run (its status, reason, versions, scores)."""
     return Adapt.Result(
         status=outcome.status,
         reason=outcome.reason,
@@ -97,6 +98,8 @@ class AdaptActionServer:
         )
 
     def finished(self, outcome: RunOutcome) -> None:
+        """Record a run's outcome and wake the goal that waits for it (the node calls this
+        when a run ends)."""
         with self._changed:
             self._outcomes[outcome.version] = outcome
             while len(self._outcomes) > KEPT_OUTCOMES:

@@ -33,7 +33,6 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
@@ -61,7 +60,7 @@ from dadt_ros.nodes.inputs import (
     device_values,
 )
 from dadt_ros.nodes.lifecycle import ManagedNode, check_choices, run_managed
-from dadt_ros.nodes.qos import cloud_qos, detections_qos, model_update_qos
+from dadt_ros.nodes.qos import cloud_qos, detections_qos, model_update_qos, status_qos
 from dadt_ros.nodes.ros_cloud import stamp_to_ns
 from dadt_ros.nodes.transforms import TfListener, TransformError, transform_boxes
 from dadt_ros.paths import cache_dir
@@ -103,13 +102,6 @@ class _Labels:
     names: np.ndarray
 
 
-def _status_qos() -> QoSProfile:
-    """Latched: a tool that starts later still gets the last status."""
-    return QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-    )
-
-
 class AdaptationNode(ManagedNode):
     """See the module docstring. A managed node: ``configure`` checks the parameters and opens
     the buffer and the base model, ``activate`` subscribes and republishes the current update,
@@ -135,7 +127,7 @@ class AdaptationNode(ManagedNode):
         self.action: AdaptActionServer | None = None
         self.tf: TfListener | None = None
         self._cloud_frame = ""  # of the last buffered frame, for the mount height from TF
-        self.status_pub = self.create_publisher(String, "~/status", _status_qos())
+        self.status_pub = self.create_publisher(String, "~/status", status_qos())
         # Diagnostics run in every state: an unconfigured node reports that it has no model.
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         # Steady clock: with use_sim_time, status must go on when /clock stops or jumps back.
@@ -196,6 +188,7 @@ class AdaptationNode(ManagedNode):
         )
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Subscribe to clouds and labels and republish the current model update."""
         assert self.manager is not None  # the state machine activates configured nodes only
         # One group for the data: frames are stored one at a time, in arrival order, while the
         # status timer and the service run on the executor's other thread.
@@ -461,6 +454,7 @@ class AdaptationNode(ManagedNode):
         return out
 
     def publish_status(self) -> None:
+        """Publish ``~/status`` and ``/diagnostics`` (the 1 Hz timer; in every state)."""
         if self.manager is None:  # unconfigured: no buffer, no base model
             self.diagnostics_pub.publish(
                 diagnostic_array(
@@ -489,6 +483,7 @@ class AdaptationNode(ManagedNode):
 
 
 def main(args: list[str] | None = None) -> int:
+    """``ros2 run dadt_ros adaptation_node``: run the node until shutdown; the exit status."""
     # Three threads: an Adapt goal holds one while its run goes, a cancel needs another.
     errors = (AdaptationConfigError, ParameterException)
     return run_managed(AdaptationNode, NODE_NAME, args, errors, threads=3)

@@ -29,6 +29,8 @@ RATE_WINDOW_S = 5.0
 
 @dataclass(frozen=True)
 class Finding:
+    """One reason for a diagnostic level: the level (``DiagnosticStatus.WARN`` ...) and why."""
+
     level: bytes
     message: str
 
@@ -49,6 +51,7 @@ class ArrivalClock:
             self.since = time.monotonic()
 
     def add(self, at: float | None = None) -> None:
+        """Count one arrival at monotonic time ``at`` (now when None)."""
         with self._lock:
             self._times.append(time.monotonic() if at is None else at)
 

@@ -267,6 +267,7 @@ class InferenceNode(ManagedNode):
         )
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Subscribe to clouds and model updates; detections are published from now on."""
         # The state machine activates configured nodes only.
         assert self.holder is not None and self.updates is not None
         self.active_subscriptions = [
@@ -401,8 +402,9 @@ class InferenceNode(ManagedNode):
             self.get_logger().error(f"inference failed: {self._last_error}")
 
     def _on_new_model(self, record: SwapRecord) -> None:
+        gap = "?" if record.gap_s is None else f"{1e3 * record.gap_s:.1f}"  # None: no frame before
         self.get_logger().info(
-            f"first frame on model {record.version}: {1e3 * record.gap_s:.1f} ms after the last "
+            f"first frame on model {record.version}: {gap} ms after the last "
             f"frame of {record.previous_version}"
         )
 
@@ -489,6 +491,7 @@ class InferenceNode(ManagedNode):
 
 
 def main(args: list[str] | None = None) -> int:
+    """``ros2 run dadt_ros inference_node``: run the node until shutdown; the exit status."""
     return run_managed(InferenceNode, NODE_NAME, args, (InferenceConfigError, ParameterException))
 
 

@@ -123,6 +123,8 @@ class ManagedNode(LifecycleNode):
         raise NotImplementedError(f"{type(self).__name__} must define _release")
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Run :meth:`_configure`; one of ``CONFIGURE_ERRORS`` releases what it made and fails
+        the transition (the node stays unconfigured), with the reason logged and kept."""
         try:
             self._configure()
         except self.CONFIGURE_ERRORS as exc:
@@ -134,20 +136,24 @@ class ManagedNode(LifecycleNode):
         return super().on_configure(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Drop the subscriptions :meth:`on_activate` made; the model stays loaded."""
         self._unsubscribe()
         self.get_logger().info("deactivated: no longer subscribed")
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release what configure made (:meth:`_release`)."""
         self._release()
         self.get_logger().info("cleaned up: model unloaded")
         return super().on_cleanup(state)
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Unsubscribe and release everything (:meth:`close`)."""
         self.close()
         return super().on_shutdown(state)
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """After a failed transition: release everything and go back to unconfigured."""
         self.close()  # back to unconfigured with nothing running
         return super().on_error(state)
 

@@ -39,6 +39,7 @@ class ModelUpdates:
         self._loader = threading.Thread(target=self._load, name="model-loader", daemon=True)
 
     def start(self) -> None:
+        """Start the loader thread, which applies updates and reloads one at a time."""
         self._loader.start()
 
     def stop(self, timeout_s: float = 10.0) -> None:

@@ -82,3 +82,11 @@ def cloud_qos(name: str = "sensor_data", depth: int = 10) -> QoSProfile:
             durability=DurabilityPolicy.VOLATILE,
         )
     raise QosConfigError(f"unknown cloud QoS {name!r}; choose one of {', '.join(CLOUD_QOS_NAMES)}")
+
+
+def status_qos() -> QoSProfile:
+    """The adaptation node's ``~/status`` (JSON): reliable, transient local, keep last 1, so a
+    tool that starts later still gets the last status."""
+    return QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )

@@ -64,12 +64,15 @@ class RecordOptions:
 
 @dataclass
 class RecordSummary:
+    """What a recording stored: messages and type per topic, topics skipped and why, wall time."""
+
     counts: dict[str, int] = field(default_factory=dict)
     types: dict[str, str] = field(default_factory=dict)
     skipped: dict[str, str] = field(default_factory=dict)  # topic -> why
     wall_s: float = 0.0
 
     def format(self, path: Path, requested: list[str]) -> str:
+        """The lines printed after recording to ``path`` the ``requested`` topics."""
         total = sum(self.counts.values())
         lines = [f"recorded {total} messages in {self.wall_s:.2f} s to {path}"]
         for topic in requested:
@@ -134,7 +137,7 @@ class TopicRecorder:
         )
         print(f"subscribed {topic} ({type_name})", flush=True)
 
-    def _write(self, connection: Any, topic: str, data: bytes, info: dict) -> None:
+    def _write(self, connection: Any, topic: str, data: bytes, info: dict[str, Any]) -> None:
         received = int(info.get("received_timestamp") or 0) or time.time_ns()
         self.writer.write(connection, received, data)
         self.summary.counts[topic] += 1

@@ -92,6 +92,7 @@ class ReplaySummary:
     interrupted: bool = False
 
     def format(self) -> str:
+        """The lines printed after a replay (messages per topic, clouds, wall time)."""
         total = sum(self.counts.values())
         lines = [
             f"replayed {total} messages ({self.frames} clouds) in {self.wall_s:.2f} s, "

@@ -47,10 +47,12 @@ def msg_class(type_name: str) -> type:
 
 
 def stamp_to_ns(stamp: Time) -> int:
+    """Nanoseconds of a ``builtin_interfaces/Time``."""
     return time_to_ns(stamp)
 
 
 def ns_to_stamp(stamp_ns: int) -> Time:
+    """The ``builtin_interfaces/Time`` of ``stamp_ns`` nanoseconds."""
     time = ns_to_time(stamp_ns)
     return Time(sec=time.sec, nanosec=time.nanosec)
 

@@ -176,6 +176,7 @@ class TfListener:
 
     @property
     def uses_tf2(self) -> bool:
+        """Whether lookups go to tf2_ros's Buffer (else to this listener's own frames)."""
         return self._tf2 is not None
 
     def _on_tf(self, msg: Any, static: bool) -> None:
@@ -195,6 +196,7 @@ class TfListener:
             self.fallbacks[reason] += 1
 
     def fallback_counts(self) -> dict[str, int]:
+        """Lookups answered with the newest transform instead of the stamp's, by reason."""
         with self._lock:
             return dict(sorted(self.fallbacks.items()))
 

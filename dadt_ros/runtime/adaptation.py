@@ -203,7 +203,9 @@ def _link_or_copy(source: Path, target: Path) -> None:
         shutil.copyfile(source, target)  # another filesystem, or one without hard links
 
 
-def label_problem(boxes: np.ndarray, names: Sequence[str], frame_id: str) -> str | None:
+def label_problem(
+    boxes: np.ndarray, names: Sequence[str] | np.ndarray, frame_id: str
+) -> str | None:
     """Why a label array cannot train a detector (a short key), or None when it can."""
     if not frame_id:
         return "unknown_frame"

@@ -197,7 +197,8 @@ def bootstrap(
     from dadt_ros.eval.bootstrap import Interval, kitti_gap_intervals
 
     base, cand = PAIR
-    by = {(s.variant, s.seed): cells.get(s.key) for s in specs if s.variant in PAIR}
+    found = {(s.variant, s.seed): cells.get(s.key) for s in specs if s.variant in PAIR}
+    by = {key: cell for key, cell in found.items() if cell is not None}
     seeds = [s for s in protocol.seeds if by.get((base, s)) and by.get((cand, s))]
     if not seeds:
         return None
