@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from dadt_ros.paths import REPO_DIR
 
@@ -63,10 +64,27 @@ def link_interfaces(ws: Path, ament_prefix_path: str = "") -> str:
     return done.stdout
 
 
-def rosdep_finds(src: Path) -> set[str]:
-    """What ``rosdep install --from-paths src --ignore-src`` takes as source packages."""
+def rosdep_view(src: Path) -> tuple[set[str], set[str]]:
+    """What ``rosdep install --from-paths src --ignore-src`` sees: the source packages it finds,
+    and the dependencies of theirs it could not resolve (neither found there nor a key
+    rosdistro defines, as test/rosdistro_keys.yaml keeps them)."""
     packages = pytest.importorskip("catkin_pkg.packages")
-    return {package.name for package in packages.find_packages(str(src)).values()}
+    found = packages.find_packages(str(src)).values()
+    names = {package.name for package in found}
+    keys = yaml.safe_load((Path(__file__).parent / "rosdistro_keys.yaml").read_text())
+    defined = set(keys["rosdep_python"]) | set(keys["jazzy_packages"])
+    wanted: set[str] = set()
+    for package in found:
+        for kind in ("build", "buildtool", "exec", "test", "build_export"):
+            wanted |= {d.name for d in getattr(package, f"{kind}_depends")}
+    return names, wanted - names - defined
+
+
+def rosdep_finds(src: Path) -> set[str]:
+    """The packages rosdep finds in ``src``, asserting it resolves all their dependencies."""
+    names, unresolved = rosdep_view(src)
+    assert unresolved == set(), f"rosdep cannot resolve {sorted(unresolved)}"
+    return names
 
 
 def colcon_finds(ws: Path, *args: str) -> set[str]:
@@ -86,7 +104,8 @@ def colcon_finds(ws: Path, *args: str) -> set[str]:
 
 
 def test_a_workspace_crawl_stops_at_the_package_root(workspace: Path):
-    assert rosdep_finds(workspace / "src") == {"dadt_ros"}
+    # what issue 22 found: rosdep fails on dadt_interfaces, colcon builds dadt_ros alone
+    assert rosdep_view(workspace / "src") == ({"dadt_ros"}, {"dadt_interfaces"})
     assert colcon_finds(workspace) == {"dadt_ros"}
 
 

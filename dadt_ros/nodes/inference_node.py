@@ -279,8 +279,7 @@ class InferenceNode(ManagedNode):
             ),
         ]
         self.arrivals.restart()
-        self.active = True
-        result = super().on_activate(state)
+        result = super().on_activate(state)  # marks the node active
         self.get_logger().info(
             f"ready: serving {self.holder.current()[1]} from {self.checkpoint_path}; "
             f"{self.resolve_topic_name(POINTS_TOPIC)} ({self.config['qos']}) -> "

@@ -135,6 +135,12 @@ class ManagedNode(LifecycleNode):
         self.transition_error = ""
         return super().on_configure(state)
 
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Mark the node active (it takes requests from now on) and enable its lifecycle
+        publishers. A node's own ``on_activate`` subscribes first, then calls this."""
+        self.active = True
+        return super().on_activate(state)
+
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Drop the subscriptions :meth:`on_activate` made; the model stays loaded."""
         self._unsubscribe()
