@@ -33,12 +33,12 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection3DArray
 
+from dadt_ros.compute.device import DeviceChoice, choose_device
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.ros_types import msg_to_boxes
 from dadt_ros.nodes.adapt_action import AdaptActionServer
@@ -57,9 +57,10 @@ from dadt_ros.nodes.inputs import (
     checkpoint_path,
     declare_parameters,
     decode_cloud,
+    device_values,
 )
 from dadt_ros.nodes.lifecycle import ManagedNode, check_choices, run_managed
-from dadt_ros.nodes.qos import cloud_qos, detections_qos, model_update_qos
+from dadt_ros.nodes.qos import cloud_qos, detections_qos, model_update_qos, status_qos
 from dadt_ros.nodes.ros_cloud import stamp_to_ns
 from dadt_ros.nodes.transforms import TfListener, TransformError, transform_boxes
 from dadt_ros.paths import cache_dir
@@ -101,13 +102,6 @@ class _Labels:
     names: np.ndarray
 
 
-def _status_qos() -> QoSProfile:
-    """Latched: a tool that starts later still gets the last status."""
-    return QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-    )
-
-
 class AdaptationNode(ManagedNode):
     """See the module docstring. A managed node: ``configure`` checks the parameters and opens
     the buffer and the base model, ``activate`` subscribes and republishes the current update,
@@ -120,6 +114,7 @@ class AdaptationNode(ManagedNode):
         super().__init__(NODE_NAME, **kwargs)
         self.config = declare_parameters(self, PARAMETERS)
         self.manager: AdaptationManager | None = None
+        self.device: DeviceChoice | None = None  # what the device parameter resolved to
         self._lock = threading.Lock()
         # Kinds: cloud, labels, frame (matched, but could not be persisted).
         self.rejections = Rejections(self.get_logger())
@@ -132,7 +127,7 @@ class AdaptationNode(ManagedNode):
         self.action: AdaptActionServer | None = None
         self.tf: TfListener | None = None
         self._cloud_frame = ""  # of the last buffered frame, for the mount height from TF
-        self.status_pub = self.create_publisher(String, "~/status", _status_qos())
+        self.status_pub = self.create_publisher(String, "~/status", status_qos())
         # Diagnostics run in every state: an unconfigured node reports that it has no model.
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         # Steady clock: with use_sim_time, status must go on when /clock stops or jumps back.
@@ -151,6 +146,11 @@ class AdaptationNode(ManagedNode):
     def _configure(self) -> None:
         check_choices(self.config, SHARED_CHOICES, AdaptationConfigError)
         settings = AdaptationConfig.from_parameters(self.config)
+        # Resolved here: an unavailable cuda fails configure with its reason (DeviceError, a
+        # ValueError), not each run later, and every run trains where the diagnostics say.
+        self.device = choose_device(settings.device)
+        settings = dataclasses.replace(settings, device=self.device.device)
+        self.get_logger().info(f"device {self.device.summary()}")
         buffer_dir = Path(self.config["buffer_dir"] or cache_dir() / "adaptation" / "buffer")
         self.buffer = AdaptationBuffer(buffer_dir.expanduser(), self.config["buffer_capacity"])
         self._buffered_stamps = set(self.buffer.stamps())
@@ -188,6 +188,7 @@ class AdaptationNode(ManagedNode):
         )
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Subscribe to clouds and labels and republish the current model update."""
         assert self.manager is not None  # the state machine activates configured nodes only
         # One group for the data: frames are stored one at a time, in arrival order, while the
         # status timer and the service run on the executor's other thread.
@@ -231,7 +232,7 @@ class AdaptationNode(ManagedNode):
         if self.tf is not None:
             self.tf.destroy()
             self.tf = None
-        self.manager, self.action = None, None
+        self.manager, self.action, self.device = None, None, None
         if self.update_pub is not None:
             self.destroy_lifecycle_publisher(self.update_pub)
         for service in self._configured_services:
@@ -444,6 +445,7 @@ class AdaptationNode(ManagedNode):
                 val_fraction=self.config["val_fraction"],
                 metric=self.config["metric"],
                 base_checkpoint=str(self.runs.base_checkpoint),
+                **device_values(self.device),
             )
         last = out.get("last_run") or {}
         out["last_metrics"] = {
@@ -452,6 +454,7 @@ class AdaptationNode(ManagedNode):
         return out
 
     def publish_status(self) -> None:
+        """Publish ``~/status`` and ``/diagnostics`` (the 1 Hz timer; in every state)."""
         if self.manager is None:  # unconfigured: no buffer, no base model
             self.diagnostics_pub.publish(
                 diagnostic_array(
@@ -480,6 +483,7 @@ class AdaptationNode(ManagedNode):
 
 
 def main(args: list[str] | None = None) -> int:
+    """``ros2 run dadt_ros adaptation_node``: run the node until shutdown; the exit status."""
     # Three threads: an Adapt goal holds one while its run goes, a cancel needs another.
     errors = (AdaptationConfigError, ParameterException)
     return run_managed(AdaptationNode, NODE_NAME, args, errors, threads=3)

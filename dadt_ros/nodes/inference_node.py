@@ -40,7 +40,8 @@ from vision_msgs.msg import Detection3DArray
 from visualization_msgs.msg import MarkerArray
 
 from dadt_ros.beams.mounting import HeightShiftedModel
-from dadt_ros.compute.options import BACKENDS, HELP, ComputeOptions, apply_compute_options
+from dadt_ros.compute.device import DeviceChoice
+from dadt_ros.compute.options import BACKENDS, HELP
 from dadt_ros.compute.precision import PRECISIONS
 from dadt_ros.compute.threads import INFERENCE_CORES_MAX, inference_threads
 from dadt_ros.data.frame import Detections
@@ -57,10 +58,14 @@ from dadt_ros.nodes.inputs import (
     SHARED_CHOICES,
     SHARED_PARAMETERS,
     CloudRejected,
+    ComputeParameterError,
     Rejections,
+    apply_node_compute,
     checkpoint_path,
     declare_parameters,
     decode_cloud,
+    device_values,
+    option_parameter,
 )
 from dadt_ros.nodes.lifecycle import ManagedNode, check_choices, parameter_descriptor, run_managed
 from dadt_ros.nodes.markers import detections_to_markers, marker_lifetime_s
@@ -110,6 +115,7 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         0.3,
         parameter_descriptor("Minimum detection score", float_range=(0.0, 1.0), read_only=False),
     ),
+    "device": option_parameter("device"),  # the adaptation node's, from the same definition
     "precision": ("auto", parameter_descriptor(HELP["precision"], choices=PRECISIONS)),
     "backend": ("auto", parameter_descriptor(HELP["backend"], choices=BACKENDS)),
     "threads": (
@@ -179,13 +185,14 @@ class InferenceNode(ManagedNode):
     unsubscribes, ``cleanup`` and ``shutdown`` stop the threads and drop the model.
     :meth:`close` does what ``shutdown`` does; call it before destroying the node."""
 
-    CONFIGURE_ERRORS = (InferenceConfigError, CheckpointError, OSError)
+    CONFIGURE_ERRORS = (InferenceConfigError, ComputeParameterError, CheckpointError, OSError)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.config = declare_parameters(self, PARAMETERS)
         self.checkpoint_path = checkpoint_path(self.config)
         self.holder: ModelHolder | None = None
+        self.device: DeviceChoice | None = None  # what the device parameter resolved to
         self.worker: InferenceWorker | None = None
         self.updates: ModelUpdates | None = None
         self.latency = LatencyStats()
@@ -221,10 +228,9 @@ class InferenceNode(ManagedNode):
 
     def _configure(self) -> None:
         check_choices(self.config, SHARED_CHOICES, InferenceConfigError)
-        compute = ComputeOptions(
-            self.config["precision"], self.config["backend"], int(self.config["threads"])
-        )
-        self.get_logger().info(apply_compute_options(compute, inference_threads()))
+        # A device it cannot have (or a bad value) fails configure here, with the reason.
+        self.device, compute = apply_node_compute(self.config, inference_threads())
+        self.get_logger().info(compute)
         self.holder = ModelHolder.from_checkpoint(self.checkpoint_path)
         reliable = detections_qos()
         self.detections_pub = self.create_lifecycle_publisher(
@@ -261,6 +267,7 @@ class InferenceNode(ManagedNode):
         )
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Subscribe to clouds and model updates; detections are published from now on."""
         # The state machine activates configured nodes only.
         assert self.holder is not None and self.updates is not None
         self.active_subscriptions = [
@@ -272,8 +279,7 @@ class InferenceNode(ManagedNode):
             ),
         ]
         self.arrivals.restart()
-        self.active = True
-        result = super().on_activate(state)
+        result = super().on_activate(state)  # marks the node active
         self.get_logger().info(
             f"ready: serving {self.holder.current()[1]} from {self.checkpoint_path}; "
             f"{self.resolve_topic_name(POINTS_TOPIC)} ({self.config['qos']}) -> "
@@ -296,7 +302,7 @@ class InferenceNode(ManagedNode):
         self._configured_publishers, self._configured_services = [], []
         if self.tf is not None:
             self.tf.destroy()
-        self.tf, self.holder = None, None
+        self.tf, self.holder, self.device = None, None, None
         self._mount_heights = {}
 
     # --------------------------------------------------------------------- clouds
@@ -395,8 +401,9 @@ class InferenceNode(ManagedNode):
             self.get_logger().error(f"inference failed: {self._last_error}")
 
     def _on_new_model(self, record: SwapRecord) -> None:
+        gap = "?" if record.gap_s is None else f"{1e3 * record.gap_s:.1f}"  # None: no frame before
         self.get_logger().info(
-            f"first frame on model {record.version}: {1e3 * record.gap_s:.1f} ms after the last "
+            f"first frame on model {record.version}: {gap} ms after the last "
             f"frame of {record.previous_version}"
         )
 
@@ -427,6 +434,7 @@ class InferenceNode(ManagedNode):
                 "tf_unavailable": str(self.tf_unavailable),
                 "tf_newest_fallbacks": str(sum(tf_fallbacks.values())),
                 "compute": serving_summary(holder.current()[0]),
+                **device_values(self.device),
             }
         values.update({f"rejected/{reason}": str(n) for reason, n in rejected.items()})
         values["dropped"] = str(sum(dropped.values()))
@@ -482,6 +490,7 @@ class InferenceNode(ManagedNode):
 
 
 def main(args: list[str] | None = None) -> int:
+    """``ros2 run dadt_ros inference_node``: run the node until shutdown; the exit status."""
     return run_managed(InferenceNode, NODE_NAME, args, (InferenceConfigError, ParameterException))
 
 

@@ -7,7 +7,9 @@ from collections.abc import Sequence
 import numpy as np
 
 
-def label_problem(boxes: np.ndarray, names: Sequence[str], frame_id: str) -> str | None:
+def label_problem(
+    boxes: np.ndarray, names: Sequence[str] | np.ndarray, frame_id: str
+) -> str | None:
     """Why a label array cannot train a detector (a short key), or None when it can."""
     if not frame_id:
         return "unknown_frame"
