@@ -24,7 +24,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Iterator, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack, contextmanager, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -269,10 +269,8 @@ class Host:
         for sig, grace in ((signal.SIGTERM, 2.0), (signal.SIGKILL, 0.0)):
             pids = self.pids()
             for pid in pids:
-                try:
+                with suppress(ProcessLookupError):
                     os.kill(pid, sig)
-                except ProcessLookupError:
-                    pass
             deadline = time.monotonic() + grace
             while pids and self.pids() and time.monotonic() < deadline:
                 time.sleep(0.05)
@@ -355,10 +353,8 @@ def remove_stale_namespaces() -> list[str]:
         match = _OUR_NAMESPACE.match(entry.get("name", ""))
         if match and not _pid_alive(int(match.group(1))):
             for pid in _ip("netns", "pids", entry["name"], check=False).stdout.split():
-                try:
+                with suppress(ProcessLookupError):
                     os.kill(int(pid), signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
             if _ip("netns", "del", entry["name"], check=False).returncode == 0:
                 removed.append(entry["name"])
     return removed

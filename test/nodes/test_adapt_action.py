@@ -14,11 +14,11 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from adaptation_data import sensor_frames, tiny_checkpoint  # noqa: E402
-from ros_harness import collecting, namespaced_node, ros_process, scaled  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+from adaptation_data import sensor_frames, tiny_checkpoint
+from ros_harness import collecting, namespaced_node, ros_process, scaled
+from std_msgs.msg import String
 
-from dadt_ros.runtime.adaptation import AdaptationBuffer, with_ring_column  # noqa: E402
+from dadt_ros.runtime.adaptation import AdaptationBuffer, with_ring_column
 
 # Names of this test's own: another checkout's test on the same ROS_DOMAIN_ID cannot answer.
 NS = f"/adapt_action_test_{os.getpid()}"

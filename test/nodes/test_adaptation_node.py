@@ -17,10 +17,10 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from adaptation_data import PERIOD_NS, START_NS, sensor_frames, tiny_checkpoint  # noqa: E402
-from dadt_interfaces.msg import ModelUpdate  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_harness import (  # noqa: E402
+from adaptation_data import PERIOD_NS, START_NS, sensor_frames, tiny_checkpoint
+from dadt_interfaces.msg import ModelUpdate
+from diagnostic_msgs.msg import DiagnosticArray
+from ros_harness import (
     Collector,
     collecting,
     node_command,
@@ -28,19 +28,19 @@ from ros_harness import (  # noqa: E402
     scaled,
     tool_command,
 )
-from sensor_msgs.msg import PointCloud2  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-from vision_msgs.msg import Detection3DArray  # noqa: E402
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from vision_msgs.msg import Detection3DArray
 
-from dadt_ros.data.bags import write_bag  # noqa: E402
-from dadt_ros.data.frame import Detections  # noqa: E402
-from dadt_ros.models import load_checkpoint  # noqa: E402
-from dadt_ros.nodes.qos import detections_qos  # noqa: E402
-from dadt_ros.nodes.ros_cloud import cloud_to_msg, detections_to_ros, stamp_to_ns  # noqa: E402
-from dadt_ros.paths import REPO_DIR  # noqa: E402
-from dadt_ros.pointcloud import xyzi_to_cloud_fields  # noqa: E402
-from dadt_ros.runtime.frame_buffer import FrameBuffer  # noqa: E402
+from dadt_ros.data.bags import write_bag
+from dadt_ros.data.frame import Detections
+from dadt_ros.models import load_checkpoint
+from dadt_ros.nodes.qos import detections_qos
+from dadt_ros.nodes.ros_cloud import cloud_to_msg, detections_to_ros, stamp_to_ns
+from dadt_ros.paths import REPO_DIR
+from dadt_ros.pointcloud import xyzi_to_cloud_fields
+from dadt_ros.runtime.frame_buffer import FrameBuffer
 
 STATUS = "/dadt_adaptation/status"
 PARAMS = REPO_DIR / "config" / "adaptation_node.yaml"

@@ -9,13 +9,13 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.lifecycle import TransitionCallbackReturn  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
+import rclpy
+from rclpy.context import Context
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
 
-from dadt_ros.nodes.adaptation_node import INACTIVE_REASON, AdaptationNode  # noqa: E402
-from dadt_ros.train.synthetic import save_tiny_checkpoint  # noqa: E402
+from dadt_ros.nodes.adaptation_node import INACTIVE_REASON, AdaptationNode
+from dadt_ros.train.synthetic import save_tiny_checkpoint
 
 
 def test_runs_are_refused_unless_the_node_is_active(ros_domain, tmp_path: Path):

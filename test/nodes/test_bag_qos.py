@@ -13,9 +13,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from ros_harness import collecting, ros_process, scaled, tool_command  # noqa: E402
-from rosbags.interfaces import (  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from ros_harness import collecting, ros_process, scaled, tool_command
+from rosbags.interfaces import (
     Qos,
     QosDurability,
     QosHistory,
@@ -23,14 +23,14 @@ from rosbags.interfaces import (  # noqa: E402
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag1 import Writer as Writer1  # noqa: E402
-from rosbags.rosbag2 import Writer as Writer2  # noqa: E402
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
-from tf2_msgs.msg import TFMessage  # noqa: E402
+from rosbags.rosbag1 import Writer as Writer1
+from rosbags.rosbag2 import Writer as Writer2
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from sensor_msgs.msg import PointCloud2
+from tf2_msgs.msg import TFMessage
 
-from dadt_ros.data.bags import bag_topic_qos, read_bag  # noqa: E402
-from dadt_ros.nodes.bag_qos import offer_of, replay_profile  # noqa: E402
+from dadt_ros.data.bags import bag_topic_qos, read_bag
+from dadt_ros.nodes.bag_qos import offer_of, replay_profile
 
 START_NS = 1_650_000_000_000_000_000
 PERIOD_NS = 100_000_000
@@ -165,24 +165,26 @@ def late_latched_subscriber(bag: Path, qos: str, expect: bool = True) -> tuple[l
     Returns what that subscriber got and when it subscribed (ns): within 3 s (scaled) when a
     message is expected, else in 3 s (a delivery takes well under one, see the other test)."""
     # Best effort matches the clouds whether the bag offers them reliably or not.
-    with collecting({"/points": PointCloud2}, qos=BEST_EFFORT) as collector:
-        with ros_process(
+    with (
+        collecting({"/points": PointCloud2}, qos=BEST_EFFORT) as collector,
+        ros_process(
             tool_command("replay", str(bag), "--qos", qos, "--wait-topic", "/points=1"),
             ready="replaying",
-        ):
-            assert len(collector.wait_for("/points", 5, timeout=20)) >= 5
-            joined_ns = time.time_ns()
-            collector.node.create_subscription(
-                TFMessage,
-                "/tf_static",
-                lambda msg, info: collector.add("/tf_static", msg, info),
-                LATE_LATCHED,
-            )
-            if expect:
-                collector.wait_for("/tf_static", 1, timeout=3)
-            else:
-                time.sleep(3.0)
-            return collector.messages("/tf_static"), joined_ns
+        ),
+    ):
+        assert len(collector.wait_for("/points", 5, timeout=20)) >= 5
+        joined_ns = time.time_ns()
+        collector.node.create_subscription(
+            TFMessage,
+            "/tf_static",
+            lambda msg, info: collector.add("/tf_static", msg, info),
+            LATE_LATCHED,
+        )
+        if expect:
+            collector.wait_for("/tf_static", 1, timeout=3)
+        else:
+            time.sleep(3.0)
+        return collector.messages("/tf_static"), joined_ns
 
 
 @pytest.mark.parametrize("maker", sorted(BAG_MAKERS))

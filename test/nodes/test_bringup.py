@@ -11,12 +11,12 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from adaptation_data import sensor_frames, tiny_checkpoint  # noqa: E402
-from ros_harness import RosProcess, dadt_command, ros_env  # noqa: E402
+from adaptation_data import sensor_frames, tiny_checkpoint
+from ros_harness import RosProcess, dadt_command, ros_env
 
-from dadt_ros.bringup.processes import network_env  # noqa: E402
-from dadt_ros.cli import main  # noqa: E402
-from dadt_ros.data.bags import read_detections, write_bag  # noqa: E402
+from dadt_ros.bringup.processes import network_env
+from dadt_ros.cli import main
+from dadt_ros.data.bags import read_detections, write_bag
 
 FAST_ADAPTATION = """\
 dadt_adaptation:

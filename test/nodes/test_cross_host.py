@@ -19,8 +19,8 @@ pytest.importorskip("rclpy")
 pytest.importorskip("dadt_interfaces.msg")
 pytest.importorskip("vision_msgs.msg")
 
-import netns  # noqa: E402
-from netns import (  # noqa: E402
+import netns
+from netns import (
     MODE_LOCALHOST,
     MODE_STATIC_PEER,
     MODE_UDP_ONLY,
@@ -134,16 +134,15 @@ def test_each_host_sees_only_loopback_and_its_veth(hosts):
 
 
 def test_two_hosts_removes_namespaces_and_their_processes_after_a_failure(ros_domain):
-    with pytest.raises(RuntimeError, match="test body failed"):
-        with two_hosts(ros_domain) as hosts:
-            names = {hosts.a.namespace, hosts.b.namespace}
-            assert names <= _netns_names()
-            sleeper = subprocess.Popen(hosts.b.exec_argv(["sleep", "60"]))
-            deadline = time.monotonic() + 5
-            while sleeper.pid not in hosts.b.pids() and time.monotonic() < deadline:
-                time.sleep(0.05)
-            assert sleeper.pid in hosts.b.pids()
-            raise RuntimeError("test body failed")
+    with pytest.raises(RuntimeError, match="test body failed"), two_hosts(ros_domain) as hosts:
+        names = {hosts.a.namespace, hosts.b.namespace}
+        assert names <= _netns_names()
+        sleeper = subprocess.Popen(hosts.b.exec_argv(["sleep", "60"]))
+        deadline = time.monotonic() + 5
+        while sleeper.pid not in hosts.b.pids() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert sleeper.pid in hosts.b.pids()
+        raise RuntimeError("test body failed")
     assert sleeper.wait(timeout=5) != 0  # killed by the teardown, not finished
     assert not names & _netns_names()
 
@@ -163,9 +162,8 @@ def test_namespaces_left_by_a_killed_run_are_removed(ros_domain):
 
 def test_two_hosts_skips_without_the_ip_command(monkeypatch, ros_domain):
     monkeypatch.setattr(netns.shutil, "which", lambda name: None)
-    with pytest.raises(pytest.skip.Exception, match="iproute2"):
-        with two_hosts(ros_domain):
-            pytest.fail("body must not run")
+    with pytest.raises(pytest.skip.Exception, match="iproute2"), two_hosts(ros_domain):
+        pytest.fail("body must not run")
 
 
 def test_two_hosts_skips_when_namespaces_are_not_permitted(monkeypatch, ros_domain):

@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("diagnostic_msgs")
 
-from dadt_ros.nodes.diagnostics import (  # noqa: E402
+from dadt_ros.nodes.diagnostics import (
     ERROR,
     OK,
     WARN,

@@ -12,11 +12,11 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from adaptation_data import sensor_frames, tiny_checkpoint  # noqa: E402
-from ros_harness import ros_env, scaled  # noqa: E402
+from adaptation_data import sensor_frames, tiny_checkpoint
+from ros_harness import ros_env, scaled
 
-from dadt_ros.data.bags import write_bag  # noqa: E402
-from dadt_ros.paths import REPO_DIR  # noqa: E402
+from dadt_ros.data.bags import write_bag
+from dadt_ros.paths import REPO_DIR
 
 BENCHMARKS = REPO_DIR / "benchmarks"
 

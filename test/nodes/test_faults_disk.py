@@ -13,12 +13,12 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from adaptation_data import PERIOD_NS, START_NS, sensor_frames, tiny_checkpoint  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_harness import collecting, ros_env, ros_process  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from test_adaptation_node import (  # noqa: E402
+from adaptation_data import PERIOD_NS, START_NS, sensor_frames, tiny_checkpoint
+from diagnostic_msgs.msg import DiagnosticArray
+from ros_harness import collecting, ros_env, ros_process
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
+from test_adaptation_node import (
     STATUS,
     acknowledged,
     adaptation_argv,
@@ -26,13 +26,13 @@ from test_adaptation_node import (  # noqa: E402
     wait_for_subscribers,
     wait_status,
 )
-from vision_msgs.msg import Detection3DArray  # noqa: E402
+from vision_msgs.msg import Detection3DArray
 
-from dadt_ros.data.frame import Detections  # noqa: E402
-from dadt_ros.nodes.qos import detections_qos  # noqa: E402
-from dadt_ros.nodes.ros_cloud import cloud_to_msg, detections_to_ros  # noqa: E402
-from dadt_ros.pointcloud import xyzi_to_cloud_fields  # noqa: E402
-from dadt_ros.runtime.frame_buffer import FrameBuffer  # noqa: E402
+from dadt_ros.data.frame import Detections
+from dadt_ros.nodes.qos import detections_qos
+from dadt_ros.nodes.ros_cloud import cloud_to_msg, detections_to_ros
+from dadt_ros.pointcloud import xyzi_to_cloud_fields
+from dadt_ros.runtime.frame_buffer import FrameBuffer
 
 HOOKED_NODE = Path(__file__).with_name("faulty_adaptation_node.py")
 

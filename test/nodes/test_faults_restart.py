@@ -11,18 +11,18 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from adaptation_data import sensor_frames, tiny_checkpoint  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_harness import collecting, ros_process  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from test_adaptation_node import (  # noqa: E402
+from adaptation_data import sensor_frames, tiny_checkpoint
+from diagnostic_msgs.msg import DiagnosticArray
+from ros_harness import collecting, ros_process
+from std_msgs.msg import String
+from test_adaptation_node import (
     STATUS,
     adaptation_argv,
     inference_argv,
     wait_status,
 )
 
-from dadt_ros.runtime.adaptation import (  # noqa: E402
+from dadt_ros.runtime.adaptation import (
     AdaptationBuffer,
     AdaptationConfig,
     AdaptationManager,

@@ -20,11 +20,11 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from adaptation_data import sensor_frames, tiny_checkpoint  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_harness import collecting, ros_process, tool_command  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from test_adaptation_node import (  # noqa: E402
+from adaptation_data import sensor_frames, tiny_checkpoint
+from diagnostic_msgs.msg import DiagnosticArray
+from ros_harness import collecting, ros_process, tool_command
+from std_msgs.msg import String
+from test_adaptation_node import (
     STATUS,
     acknowledged,
     adaptation_argv,
@@ -33,11 +33,11 @@ from test_adaptation_node import (  # noqa: E402
     wait_for_subscribers,
     wait_status,
 )
-from test_inference_node import POINTS, TOPICS, CloudSource, cloud, stamps_of  # noqa: E402
+from test_inference_node import POINTS, TOPICS, CloudSource, cloud, stamps_of
 
-from dadt_ros.data.bags import write_bag  # noqa: E402
-from dadt_ros.nodes.ros_cloud import stamp_to_ns  # noqa: E402
-from dadt_ros.runtime.frame_buffer import FrameBuffer  # noqa: E402
+from dadt_ros.data.bags import write_bag
+from dadt_ros.nodes.ros_cloud import stamp_to_ns
+from dadt_ros.runtime.frame_buffer import FrameBuffer
 
 START_HOSTILE = 1_700_000_000_000_000_000
 BAG_FRAMES = 15  # 1.5 s at 10 Hz

@@ -12,12 +12,12 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from adaptation_data import sensor_frames, tiny_checkpoint  # noqa: E402
-from dadt_interfaces.msg import ModelUpdate  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_harness import collecting, ros_process, tool_command  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from test_adaptation_node import (  # noqa: E402
+from adaptation_data import sensor_frames, tiny_checkpoint
+from dadt_interfaces.msg import ModelUpdate
+from diagnostic_msgs.msg import DiagnosticArray
+from ros_harness import collecting, ros_process, tool_command
+from std_msgs.msg import String
+from test_adaptation_node import (
     STATUS,
     _alive,
     acknowledged,
@@ -28,9 +28,9 @@ from test_adaptation_node import (  # noqa: E402
     wait_status,
 )
 
-from dadt_ros.data.bags import write_bag  # noqa: E402
-from dadt_ros.nodes.qos import model_update_qos  # noqa: E402
-from dadt_ros.runtime.frame_buffer import FrameBuffer  # noqa: E402
+from dadt_ros.data.bags import write_bag
+from dadt_ros.nodes.qos import model_update_qos
+from dadt_ros.runtime.frame_buffer import FrameBuffer
 
 
 def test_worker_killed_mid_run_fails_the_run_and_the_node_carries_on(ros_domain, tmp_path):

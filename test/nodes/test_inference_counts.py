@@ -13,21 +13,21 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.lifecycle import TransitionCallbackReturn  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from std_msgs.msg import Header  # noqa: E402
+import rclpy
+from rclpy.context import Context
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from std_msgs.msg import Header
 
-from dadt_ros.data.frame import Detections  # noqa: E402
-from dadt_ros.nodes import inputs  # noqa: E402
-from dadt_ros.nodes.diagnostics import adaptation_values  # noqa: E402
-from dadt_ros.nodes.inference_node import INACTIVE, SUPERSEDED, CloudFrame, InferenceNode  # noqa: E402
-from dadt_ros.nodes.ros_cloud import cloud_to_msg  # noqa: E402
-from dadt_ros.paths import REPO_DIR  # noqa: E402
-from dadt_ros.pointcloud import xyzi_to_cloud_fields  # noqa: E402
-from dadt_ros.runtime.latest_slot import LatestSlot  # noqa: E402
-from dadt_ros.train.synthetic import save_tiny_checkpoint  # noqa: E402
+from dadt_ros.data.frame import Detections
+from dadt_ros.nodes import inputs
+from dadt_ros.nodes.diagnostics import adaptation_values
+from dadt_ros.nodes.inference_node import INACTIVE, SUPERSEDED, CloudFrame, InferenceNode
+from dadt_ros.nodes.ros_cloud import cloud_to_msg
+from dadt_ros.paths import REPO_DIR
+from dadt_ros.pointcloud import xyzi_to_cloud_fields
+from dadt_ros.runtime.latest_slot import LatestSlot
+from dadt_ros.train.synthetic import save_tiny_checkpoint
 
 
 @pytest.fixture

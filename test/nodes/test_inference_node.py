@@ -15,20 +15,20 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-import torch  # noqa: E402
-from dadt_interfaces.msg import ModelUpdate  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from ros_harness import Collector, collecting, node_command, ros_process, scaled  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-from vision_msgs.msg import Detection3DArray  # noqa: E402
-from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
+import torch
+from dadt_interfaces.msg import ModelUpdate
+from diagnostic_msgs.msg import DiagnosticArray
+from ros_harness import Collector, collecting, node_command, ros_process, scaled
+from sensor_msgs.msg import PointCloud2
+from std_srvs.srv import Trigger
+from vision_msgs.msg import Detection3DArray
+from visualization_msgs.msg import Marker, MarkerArray
 
-from dadt_ros.nodes.qos import model_update_qos  # noqa: E402
-from dadt_ros.nodes.ros_cloud import cloud_to_msg, stamp_to_ns  # noqa: E402
-from dadt_ros.paths import REPO_DIR  # noqa: E402
-from dadt_ros.pointcloud import xyzi_to_cloud_fields  # noqa: E402
-from dadt_ros.train.synthetic import save_tiny_checkpoint, synthetic_frames, tiny_model_config  # noqa: E402
+from dadt_ros.nodes.qos import model_update_qos
+from dadt_ros.nodes.ros_cloud import cloud_to_msg, stamp_to_ns
+from dadt_ros.paths import REPO_DIR
+from dadt_ros.pointcloud import xyzi_to_cloud_fields
+from dadt_ros.train.synthetic import save_tiny_checkpoint, synthetic_frames, tiny_model_config
 
 TOPICS = {
     "/detections": Detection3DArray,
@@ -435,25 +435,25 @@ def test_two_namespaced_nodes_share_a_graph_each_answering_its_own_clouds(
     }
     robot1 = [*node_argv(checkpoint_v1), "-r", "__ns:=/robot1"]
     robot2 = [*node_argv(checkpoint_v1), "-r", "__ns:=/robot2", "-r", "points:=front/points"]
-    with collecting(topics) as collector:
-        with (
-            ros_process(robot1, ready="ready: serving v1") as first,
-            ros_process(robot2, ready="ready: serving v1") as second,
-        ):
-            one = CloudSource(collector, points="/robot1/points", detections="/robot1/detections")
-            two = CloudSource(
-                collector,
-                points="/robot2/front/points",
-                detections="/robot2/detections",
-                start_ns=START_NS + 50_000_000,  # stamps neither source shares
-            )
-            one.warm_up()
-            two.warm_up()
-            for _ in range(4):
-                one.stream(1)
-                two.stream(1)
-            assert one.wait_all() == one.sent and two.wait_all() == two.sent
-            assert call(collector, "reload", node="/robot2/dadt_inference").success
+    with (
+        collecting(topics) as collector,
+        ros_process(robot1, ready="ready: serving v1") as first,
+        ros_process(robot2, ready="ready: serving v1") as second,
+    ):
+        one = CloudSource(collector, points="/robot1/points", detections="/robot1/detections")
+        two = CloudSource(
+            collector,
+            points="/robot2/front/points",
+            detections="/robot2/detections",
+            start_ns=START_NS + 50_000_000,  # stamps neither source shares
+        )
+        one.warm_up()
+        two.warm_up()
+        for _ in range(4):
+            one.stream(1)
+            two.stream(1)
+        assert one.wait_all() == one.sent and two.wait_all() == two.sent
+        assert call(collector, "reload", node="/robot2/dadt_inference").success
     assert "/robot1/points (reliable) -> /robot1/detections" in first.output()
     assert "/robot2/front/points (reliable) -> /robot2/detections" in second.output()
     mine = {s for s in stamps_of(collector, "/robot1/detections") if s >= START_NS}

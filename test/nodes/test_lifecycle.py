@@ -13,17 +13,17 @@ import pytest
 pytest.importorskip("rclpy")
 pytest.importorskip("lifecycle_msgs")
 
-from adaptation_data import tiny_checkpoint  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from lifecycle_msgs.msg import State, Transition  # noqa: E402
-from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
-from ros_harness import call_service, collecting, namespaced_node, ros_process, scaled  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
-from vision_msgs.msg import Detection3DArray  # noqa: E402
+from adaptation_data import tiny_checkpoint
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from ros_harness import call_service, collecting, namespaced_node, ros_process, scaled
+from sensor_msgs.msg import PointCloud2
+from vision_msgs.msg import Detection3DArray
 
-from dadt_ros.nodes.ros_cloud import cloud_to_msg, stamp_to_ns  # noqa: E402
-from dadt_ros.pointcloud import xyzi_to_cloud_fields  # noqa: E402
-from dadt_ros.train.synthetic import synthetic_frames  # noqa: E402
+from dadt_ros.nodes.ros_cloud import cloud_to_msg, stamp_to_ns
+from dadt_ros.pointcloud import xyzi_to_cloud_fields
+from dadt_ros.train.synthetic import synthetic_frames
 
 POINTS = synthetic_frames(1, seed=4, x_range=(3, 23), y_range=(-10, 10))[0].points
 

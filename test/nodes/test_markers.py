@@ -3,11 +3,11 @@ import pytest
 
 pytest.importorskip("visualization_msgs.msg")
 
-from std_msgs.msg import Header  # noqa: E402
-from visualization_msgs.msg import Marker  # noqa: E402
+from std_msgs.msg import Header
+from visualization_msgs.msg import Marker
 
-from dadt_ros.data.frame import Detections  # noqa: E402
-from dadt_ros.nodes.markers import (  # noqa: E402
+from dadt_ros.data.frame import Detections
+from dadt_ros.nodes.markers import (
     LIFETIME_FRAMES,
     detections_to_markers,
     marker_lifetime_s,

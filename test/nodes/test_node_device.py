@@ -11,20 +11,20 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.lifecycle import TransitionCallbackReturn  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
+import rclpy
+from rclpy.context import Context
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
 
-from dadt_ros.compute import device as device_module  # noqa: E402
-from dadt_ros.compute.device import DeviceProbe, current_device  # noqa: E402
-from dadt_ros.dadt.options import node_parameters  # noqa: E402
-from dadt_ros.nodes import adaptation_parameters, inference_node  # noqa: E402
-from dadt_ros.nodes.adaptation_node import AdaptationNode  # noqa: E402
-from dadt_ros.nodes.diagnostics import adaptation_values  # noqa: E402
-from dadt_ros.nodes.inference_node import InferenceNode  # noqa: E402
-from dadt_ros.nodes.inputs import apply_node_compute  # noqa: E402
-from dadt_ros.train.synthetic import save_tiny_checkpoint  # noqa: E402
+from dadt_ros.compute import device as device_module
+from dadt_ros.compute.device import DeviceProbe, current_device
+from dadt_ros.dadt.options import node_parameters
+from dadt_ros.nodes import adaptation_parameters, inference_node
+from dadt_ros.nodes.adaptation_node import AdaptationNode
+from dadt_ros.nodes.diagnostics import adaptation_values
+from dadt_ros.nodes.inference_node import InferenceNode
+from dadt_ros.nodes.inputs import apply_node_compute
+from dadt_ros.train.synthetic import save_tiny_checkpoint
 
 
 def probe(gpus: tuple[str, ...], spconv_cuda: bool) -> DeviceProbe:

@@ -2,14 +2,14 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from rclpy.qos import (  # noqa: E402
+from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
 
-from dadt_ros.nodes.qos import (  # noqa: E402
+from dadt_ros.nodes.qos import (
     QosConfigError,
     cloud_qos,
     detections_qos,

@@ -13,26 +13,26 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.duration import Duration  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
-from ros_harness import ros_env, ros_process, same_payload, scaled, tool_command  # noqa: E402
-from std_msgs.msg import Header  # noqa: E402
-from vision_msgs.msg import Detection3DArray  # noqa: E402
-from visualization_msgs.msg import MarkerArray  # noqa: E402
+import rclpy
+from rclpy.context import Context
+from rclpy.duration import Duration
+from rclpy.signals import SignalHandlerOptions
+from ros_harness import ros_env, ros_process, same_payload, scaled, tool_command
+from std_msgs.msg import Header
+from vision_msgs.msg import Detection3DArray
+from visualization_msgs.msg import MarkerArray
 
-from dadt_ros.cli import main  # noqa: E402
-from dadt_ros.data.bags import (  # noqa: E402
+from dadt_ros.cli import main
+from dadt_ros.data.bags import (
     bag_info,
     read_bag,
     read_detections,
     read_raw_messages,
     write_bag,
 )
-from dadt_ros.data.frame import Detections, LabelledFrame  # noqa: E402
-from dadt_ros.nodes.markers import detections_to_markers  # noqa: E402
-from dadt_ros.nodes.ros_cloud import detections_to_ros, ns_to_stamp  # noqa: E402
+from dadt_ros.data.frame import Detections, LabelledFrame
+from dadt_ros.nodes.markers import detections_to_markers
+from dadt_ros.nodes.ros_cloud import detections_to_ros, ns_to_stamp
 
 START_NS = 1_600_000_000_000_000_000
 
@@ -81,16 +81,18 @@ def wait_for_subscribers(publishers, timeout: float = 20.0) -> None:
 
 def test_record_a_replay_then_sigterm(ros_domain, small_bag, tmp_path):
     out = tmp_path / "recorded.mcap"
-    with ros_process(
-        tool_command("record", "--out", str(out), "--topics", "/points", "/labels", "/nothing"),
-        ready="recording",
-        stop_signal=signal.SIGTERM,
-    ) as recorder:
-        with ros_process(
+    with (
+        ros_process(
+            tool_command("record", "--out", str(out), "--topics", "/points", "/labels", "/nothing"),
+            ready="recording",
+            stop_signal=signal.SIGTERM,
+        ) as recorder,
+        ros_process(
             tool_command("replay", str(small_bag), "--rate", "0", "--wait-subscribers", "1"),
             ready="replaying",
-        ) as replay:
-            assert replay.wait(30) == 0
+        ) as replay,
+    ):
+        assert replay.wait(30) == 0
     assert same_payloads(out, small_bag, "/points")
     assert same_payloads(out, small_bag, "/labels")
     recorded, source = list(read_bag(out)), list(read_bag(small_bag))
@@ -108,20 +110,22 @@ def test_detections_and_markers_from_the_graph_then_sigint(ros_domain, tmp_path)
     dets = Detections(np.array([[8.0, 1.0, -0.8, 4.0, 1.8, 1.5, 0.4]]), ["Car"], [0.87])
     stamps = [START_NS + i * 100_000_000 for i in range(3)]
     topics = {"/dadt/detections": Detection3DArray, "/dadt/markers": MarkerArray}
-    with ros_process(
-        tool_command("record", "--out", str(out), "--topics", *topics),
-        ready="recording",
-        stop_signal=signal.SIGINT,
-    ) as recorder:
-        with publisher_node(topics) as publishers:
-            wait_for_subscribers(publishers.values())
-            for stamp in stamps:
-                msg = detections_to_ros(dets, stamp_ns=stamp, frame_id="velodyne")
-                publishers["/dadt/detections"].publish(msg)
-                header = Header(stamp=ns_to_stamp(stamp), frame_id="velodyne")
-                publishers["/dadt/markers"].publish(detections_to_markers(dets, header))
-            for publisher in publishers.values():
-                assert publisher.wait_for_all_acked(Duration(seconds=10))
+    with (
+        ros_process(
+            tool_command("record", "--out", str(out), "--topics", *topics),
+            ready="recording",
+            stop_signal=signal.SIGINT,
+        ) as recorder,
+        publisher_node(topics) as publishers,
+    ):
+        wait_for_subscribers(publishers.values())
+        for stamp in stamps:
+            msg = detections_to_ros(dets, stamp_ns=stamp, frame_id="velodyne")
+            publishers["/dadt/detections"].publish(msg)
+            header = Header(stamp=ns_to_stamp(stamp), frame_id="velodyne")
+            publishers["/dadt/markers"].publish(detections_to_markers(dets, header))
+        for publisher in publishers.values():
+            assert publisher.wait_for_all_acked(Duration(seconds=10))
     recorded = read_detections(out)
     assert sorted(recorded) == stamps
     np.testing.assert_allclose(recorded[stamps[0]].boxes, dets.boxes)

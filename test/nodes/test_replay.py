@@ -11,19 +11,19 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.serialization import deserialize_message  # noqa: E402
-from ros_harness import collecting, ros_process, same_payload, tool_command  # noqa: E402
-from rosbags.rosbag2 import Writer  # noqa: E402
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
-from vision_msgs.msg import Detection3DArray  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from ros_harness import collecting, ros_process, same_payload, tool_command
+from rosbags.rosbag2 import Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import PointCloud2
+from vision_msgs.msg import Detection3DArray
 
-from dadt_ros.cli import main  # noqa: E402
-from dadt_ros.data.bags import read_raw_messages, write_bag  # noqa: E402
-from dadt_ros.data.frame import LabelledFrame  # noqa: E402
-from dadt_ros.nodes.ros_cloud import stamp_to_ns  # noqa: E402
+from dadt_ros.cli import main
+from dadt_ros.data.bags import read_raw_messages, write_bag
+from dadt_ros.data.frame import LabelledFrame
+from dadt_ros.nodes.ros_cloud import stamp_to_ns
 
 TOPICS = {"/points": PointCloud2, "/labels": Detection3DArray}
 START_NS = 1_700_000_000_000_000_000
@@ -146,15 +146,17 @@ def test_clock_follows_bag_time_and_max_frames_counts_across_loops(ros_domain, s
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_stops_a_looping_replay_with_exit_code_0(ros_domain, small_bag, sig):
-    with collecting({"/points": PointCloud2}, raw=True) as collector:
-        with ros_process(
+    with (
+        collecting({"/points": PointCloud2}, raw=True) as collector,
+        ros_process(
             tool_command(
                 "replay", str(small_bag), "--loop", "--topics", "/points", "--wait-subscribers", "1"
             ),
             ready="replaying",
             stop_signal=sig,
-        ) as replay:
-            assert len(collector.wait_for("/points", 2, timeout=10)) >= 2
+        ) as replay,
+    ):
+        assert len(collector.wait_for("/points", 2, timeout=10)) >= 2
     assert "interrupted" in replay.output()
 
 

@@ -7,8 +7,8 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from dadt_ros.nodes import adaptation_node, inference_node  # noqa: E402
-from dadt_ros.paths import REPO_DIR  # noqa: E402
+from dadt_ros.nodes import adaptation_node, inference_node
+from dadt_ros.paths import REPO_DIR
 
 DOC = (REPO_DIR / "docs" / "ros_api.md").read_text(encoding="utf-8")
 

@@ -7,19 +7,19 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
-from vision_msgs.msg import Detection3DArray  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import PointCloud2
+from vision_msgs.msg import Detection3DArray
 
-from dadt_ros.data.bags import cloud_data_to_msg  # noqa: E402
-from dadt_ros.data.frame import Detections  # noqa: E402
-from dadt_ros.data.ros_types import (  # noqa: E402
+from dadt_ros.data.bags import cloud_data_to_msg
+from dadt_ros.data.frame import Detections
+from dadt_ros.data.ros_types import (
     DETECTION3D_ARRAY,
     POINT_CLOUD2,
     detections_to_msg,
     typestore,
 )
-from dadt_ros.nodes.ros_cloud import (  # noqa: E402
+from dadt_ros.nodes.ros_cloud import (
     MessageTypeError,
     cloud_to_msg,
     detections_to_ros,
@@ -29,7 +29,7 @@ from dadt_ros.nodes.ros_cloud import (  # noqa: E402
     ros_to_detections,
     stamp_to_ns,
 )
-from dadt_ros.pointcloud import cloud_to_xyzi, xyzi_to_cloud_fields  # noqa: E402
+from dadt_ros.pointcloud import cloud_to_xyzi, xyzi_to_cloud_fields
 
 
 def make_cloud(num_points: int = 300, ring: bool = True):

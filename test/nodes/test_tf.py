@@ -17,21 +17,21 @@ import pytest
 pytest.importorskip("rclpy")
 pytest.importorskip("tf2_msgs")
 
-from adaptation_data import PERIOD_NS, START_NS, sensor_frames, tiny_checkpoint  # noqa: E402
-from geometry_msgs.msg import TransformStamped  # noqa: E402
-from ros_harness import call_service, collecting, namespaced_node, ros_process, scaled  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-from tf2_msgs.msg import TFMessage  # noqa: E402
-from vision_msgs.msg import Detection3DArray  # noqa: E402
+from adaptation_data import PERIOD_NS, START_NS, sensor_frames, tiny_checkpoint
+from geometry_msgs.msg import TransformStamped
+from ros_harness import call_service, collecting, namespaced_node, ros_process, scaled
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
+from vision_msgs.msg import Detection3DArray
 
-from dadt_ros.data.frame import Detections  # noqa: E402
-from dadt_ros.nodes.qos import detections_qos  # noqa: E402
-from dadt_ros.nodes.ros_cloud import cloud_to_msg, detections_to_ros  # noqa: E402
-from dadt_ros.nodes.transforms import _tf_static_qos, transform_boxes  # noqa: E402
-from dadt_ros.pointcloud import xyzi_to_cloud_fields  # noqa: E402
-from dadt_ros.runtime.frame_buffer import FrameBuffer  # noqa: E402
+from dadt_ros.data.frame import Detections
+from dadt_ros.nodes.qos import detections_qos
+from dadt_ros.nodes.ros_cloud import cloud_to_msg, detections_to_ros
+from dadt_ros.nodes.transforms import _tf_static_qos, transform_boxes
+from dadt_ros.pointcloud import xyzi_to_cloud_fields
+from dadt_ros.runtime.frame_buffer import FrameBuffer
 
 NS = f"/tf_test_{os.getpid()}"
 STATUS = f"{NS}/dadt_adaptation/status"
