@@ -29,7 +29,8 @@ test: lint
 	$(VENV)/bin/pytest $(PYTEST_ARGS)
 
 bench: setup
-	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	@for b in $$(ls benchmarks/*.py | grep -v -e __init__ -e harness); do \
+		echo "== $$b"; $(PY) -m benchmarks.$$(basename $$b .py) || exit 1; done
 
 clean:
 	rm -rf build install log .cache .pytest_cache .ruff_cache .mypy_cache

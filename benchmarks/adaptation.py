@@ -1,7 +1,8 @@
 """The detector's rate while the adaptation node trains on the same cores, and one adaptation cycle.
 
-    .venv/bin/python benchmarks/adaptation.py [--config second_small] [--frames 12] [--steps 10]
+    .venv/bin/python -m benchmarks.adaptation [--config second_small] [--frames 12] [--steps 10]
         [--rate 10] [--seconds 15] [--method dadt] [--worker-threads 1] [--worker-nice 10]
+        [--json OUT.json]
 
 Starts the inference node and the adaptation node (separate processes, as ``dadt bringup``) with
 a randomly initialised ``--config`` model, the adaptation buffer pre-filled with ``--frames``
@@ -22,15 +23,12 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from dadt_ros.paths import REPO_DIR  # noqa: E402
+from benchmarks import harness
+from dadt_ros.paths import REPO_DIR
 
 
 def parse_args() -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = harness.parser(__doc__)
     parser.add_argument("--config", default="second_small", help="model config (config/models)")
     parser.add_argument("--frames", type=int, default=12, help="labelled frames buffered")
     parser.add_argument("--steps", type=int, default=10, help="optimiser steps of the run")
@@ -88,13 +86,23 @@ class Stream:
             return [lat for at, lat in self.latencies if start <= at < end]
 
 
-def phase_line(name: str, seconds: float, stream: Stream, start: float, counts: tuple) -> str:
+def phase(seconds: float, stream: Stream, start: float, counts: tuple) -> dict:
+    """Frames/s, skipped clouds and latency (ms) of the detector over one phase."""
     (processed0, skipped0), (processed1, skipped1) = counts
-    latencies = np.asarray(stream.window(start, start + seconds)) * 1e3
-    p50, p95 = np.percentile(latencies, [50, 95]) if latencies.size else (np.nan, np.nan)
+    return {
+        "seconds": seconds,
+        "frames_per_s": (processed1 - processed0) / seconds,
+        "skipped": skipped1 - skipped0,
+        "latency_ms": harness.summary_ms(stream.window(start, start + seconds)),
+    }
+
+
+def phase_line(name: str, result: dict) -> str:
+    latency = result["latency_ms"]
     return (
-        f"{name:22s} {seconds:6.1f} s  {(processed1 - processed0) / seconds:6.2f} frames/s  "
-        f"skipped {skipped1 - skipped0:4d}  latency p50 {p50:7.1f} ms  p95 {p95:7.1f} ms"
+        f"{name:22s} {result['seconds']:6.1f} s  {result['frames_per_s']:6.2f} frames/s  "
+        f"skipped {result['skipped']:4d}  latency p50 {latency['p50']:7.1f} ms  "
+        f"p95 {latency['p95']:7.1f} ms"
     )
 
 
@@ -194,9 +202,7 @@ def main() -> int:
             time.sleep(args.seconds)
             monitor.wait_fresh("diagnostics", 2, stop)
             idle_seconds = time.monotonic() - idle_start
-            idle = phase_line(
-                "adaptation idle", idle_seconds, stream, idle_start, (idle_counts, counts())
-            )
+            idle = phase(idle_seconds, stream, idle_start, (idle_counts, counts()))
 
             requested = time.monotonic()
             train_counts = counts()
@@ -216,13 +222,7 @@ def main() -> int:
             ):
                 raise RuntimeError("the run did not end in time")
             published = time.monotonic()
-            training = phase_line(
-                "adaptation training",
-                published - requested,
-                stream,
-                requested,
-                (train_counts, counts()),
-            )
+            training = phase(published - requested, stream, requested, (train_counts, counts()))
             served = None
             if monitor.updates:
                 version = monitor.updates[-1].version
@@ -242,11 +242,11 @@ def main() -> int:
     print(
         f"model {args.config} (random weights), {args.frames} buffered HDL-64 frames, clouds "
         f"at {args.rate:g} Hz; run: {args.method}, {args.steps} steps of {args.batch_size}, "
-        f"worker {args.worker_threads} thread(s) at nice +{args.worker_nice}; "
-        f"{os.cpu_count()} CPUs"
+        f"worker {args.worker_threads} thread(s) at nice +{args.worker_nice}"
     )
-    print(idle)
-    print(training)
+    print(harness.cpu_line())
+    print(phase_line("adaptation idle", idle))
+    print(phase_line("adaptation training", training))
     outcome = f"{last.get('status')} ({last.get('reason')})"
     print(
         f"adaptation cycle: {published - requested:.1f} s from ~/adapt to the end of the run "
@@ -258,8 +258,18 @@ def main() -> int:
             f"(diagnostics come once a second)"
         )
     print(f"logs: {work}")
+    harness.write_json(
+        args.json,
+        {
+            "idle": idle,
+            "training": training,
+            "cycle_s": published - requested,
+            "served_s": None if served is None else served - requested,
+            "last_run": last,
+        },
+    )
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

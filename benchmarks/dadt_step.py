@@ -1,6 +1,6 @@
 """Cost of one finetuning step, vanilla vs DADT, and what the teacher and each loss add.
 
-    .venv/bin/python benchmarks/dadt_step.py [--threads 2] [--steps 5] [--batch-size 4]
+    .venv/bin/python -m benchmarks.dadt_step [--threads 2] [--steps 5] [--batch-size 4]
 
 Uses the shipped model and simulated HDL-64E frames (4 simulated on the fly). Prints the median
 seconds per step (forward, backward, AdamW) of: vanilla (L_det), DADT without L_c, DADT without
@@ -9,41 +9,29 @@ L_o, full DADT, and the context loss alone in its closed form and written out as
 
 from __future__ import annotations
 
-import argparse
-import statistics
-import sys
-import time
-from pathlib import Path
-
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from dadt_ros.compute.precision import set_precision_override  # noqa: E402
-from dadt_ros.dadt.losses import context_similarity_loss, pool_object_features  # noqa: E402
-from dadt_ros.dadt.objective import (  # noqa: E402
+from benchmarks import harness
+from dadt_ros.compute.precision import set_precision_override
+from dadt_ros.dadt.losses import context_similarity_loss, pool_object_features
+from dadt_ros.dadt.objective import (
     DadtLoss,
     DadtWeights,
     _gt_lists,
     bev_geometry,
 )
-from dadt_ros.dadt.teacher import frozen_teacher  # noqa: E402
-from dadt_ros.dadt.tuner import with_teacher_mask  # noqa: E402
-from dadt_ros.models.checkpoint import load_checkpoint  # noqa: E402
-from dadt_ros.models.pretrained import default_checkpoint_path  # noqa: E402
-from dadt_ros.sim import simulate  # noqa: E402
-from dadt_ros.train import DetectionDataset, DetectionLoss, collate  # noqa: E402
+from dadt_ros.dadt.teacher import frozen_teacher
+from dadt_ros.dadt.tuner import with_teacher_mask
+from dadt_ros.models.checkpoint import load_checkpoint
+from dadt_ros.models.pretrained import default_checkpoint_path
+from dadt_ros.sim import simulate
+from dadt_ros.train import DetectionDataset, DetectionLoss, collate
 
 
 def timed(fn, steps: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(steps):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    """Median seconds per call, after one warm-up call."""
+    return harness.percentile(harness.time_calls(fn, steps), 50)
 
 
 def direct_context_loss(f_t, f_s, teacher, student) -> torch.Tensor:
@@ -61,7 +49,7 @@ def direct_context_loss(f_t, f_s, teacher, student) -> torch.Tensor:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = harness.parser(__doc__, json_option=False)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--steps", type=int, default=5)
     parser.add_argument("--batch-size", type=int, default=4)
@@ -80,6 +68,7 @@ def main() -> int:
     )
     batch = collate([dataset[i] for i in range(len(dataset))])
     objects = sum(len(b) for b in _gt_lists(batch)[0])
+    print(harness.cpu_line())
     print(
         f"batch {args.batch_size} simulated HDL-64E frames, {len(batch['points'])} points, "
         f"{objects} objects; torch threads {torch.get_num_threads()}"

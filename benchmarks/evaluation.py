@@ -1,16 +1,16 @@
 """Evaluation speed: rotated IoU and the KITTI / Waymo evaluators on random scenes.
 
-Run: ``.venv/bin/python benchmarks/evaluation.py [--repeats N]``. Prints ms (p50 / min / max).
+Run: ``.venv/bin/python -m benchmarks.evaluation [--repeats N] [--json OUT.json]``. Prints ms
+(p50 / min / max).
 """
 
 from __future__ import annotations
 
-import argparse
-import time
 from collections.abc import Callable
 
 import numpy as np
 
+from benchmarks import harness
 from dadt_ros.data.frame import Detections, LabelledFrame
 from dadt_ros.eval import evaluate_kitti, evaluate_waymo, iou_3d
 
@@ -63,41 +63,42 @@ def random_scene(
     return frames, preds
 
 
-def timed(fn: Callable[[], object], repeats: int) -> str:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - start) * 1e3)
-    return f"p50 {np.median(times):8.1f} ms   min {min(times):8.1f}   max {max(times):8.1f}"
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> int:
+    parser = harness.parser(__doc__)
     parser.add_argument("--repeats", type=int, default=5)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
+    print(harness.cpu_line())
+    result: dict[str, dict[str, float]] = {}
+
+    def timed(name: str, fn: Callable[[], object]) -> str:
+        seconds = harness.time_calls(fn, args.repeats)
+        result[name] = harness.summary_ms(seconds)
+        return harness.format_ms(seconds, ("p50", "min", "max"))
 
     a, b = random_boxes(rng, 500, spread=10.0), random_boxes(rng, 500, spread=10.0)
     overlapping = int((iou_3d(a, b) > 0).sum())
     print(
         f"iou_3d 500x500 (dense, {overlapping} overlapping pairs): "
-        f"{timed(lambda: iou_3d(a, b), args.repeats)}"
+        f"{timed('iou_3d_dense', lambda: iou_3d(a, b))}"
     )
-    a, b = random_boxes(rng, 500), random_boxes(rng, 500)
-    print(f"iou_3d 500x500 (scene-like spread):      {timed(lambda: iou_3d(a, b), args.repeats)}")
+    c, d = random_boxes(rng, 500), random_boxes(rng, 500)
+    print(
+        f"iou_3d 500x500 (scene-like spread):      {timed('iou_3d_spread', lambda: iou_3d(c, d))}"
+    )
 
     frames, preds = random_scene(rng, 100, n_gt=20, n_det=30)
     print(
         f"evaluate_kitti 100 frames x 30 det x 20 GT: "
-        f"{timed(lambda: evaluate_kitti(frames, preds), args.repeats)}"
+        f"{timed('evaluate_kitti', lambda: evaluate_kitti(frames, preds))}"
     )
     print(
         f"evaluate_waymo 100 frames x 30 det x 20 GT: "
-        f"{timed(lambda: evaluate_waymo(frames, preds), args.repeats)}"
+        f"{timed('evaluate_waymo', lambda: evaluate_waymo(frames, preds))}"
     )
+    harness.write_json(args.json, result)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

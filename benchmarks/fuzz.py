@@ -5,7 +5,7 @@ the point step, unknown datatypes, zero counts, no x, duplicate names, no points
 non-finite, and a header claiming more points than ``max_points``. Each kind's parameters are
 drawn at random (``--seed``).
 
-    .venv/bin/python benchmarks/fuzz.py [--count 10000] [--real-every 8] [--checkpoint M.pt]
+    .venv/bin/python -m benchmarks.fuzz [--count 10000] [--real-every 8] [--checkpoint M.pt]
         [--json OUT.json]
 
 The results: crashes (the node must stay up and exit 0 on SIGINT), each malformed message
@@ -26,10 +26,8 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import os
 import random
-import sys
 import tempfile
 import threading
 import time
@@ -39,9 +37,8 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from dadt_ros.paths import cache_dir, config_dir  # noqa: E402
+from benchmarks import harness
+from dadt_ros.paths import cache_dir, config_dir
 
 KITTI_FRAME = cache_dir() / "kitti_0005" / "training" / "velodyne" / "000000.bin"
 DETECTIONS = "/dadt/detections"
@@ -238,7 +235,7 @@ def run(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
             executor.shutdown(timeout_sec=1.0)
             spinner.join(2.0)
     wall_s = time.monotonic() - started
-    expected = Counter()
+    expected: Counter[str] = Counter()
     for kind, n in sent.items():
         expected[KINDS[kind]] += n
     counted = {
@@ -281,7 +278,7 @@ def run(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = harness.parser(__doc__)
     parser.add_argument("--count", type=int, default=10_000, help="malformed messages")
     parser.add_argument(
         "--real-every",
@@ -293,7 +290,6 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--pause-ms", type=float, default=2.0, help="between malformed messages")
     parser.add_argument("--answer-timeout", type=float, default=60.0, help="s per real cloud")
-    parser.add_argument("--json", type=Path, help="write the result here too")
     args = parser.parse_args()
     if args.count < 1 or not 1 <= args.real_every < NODE_QUEUE:
         parser.error(f"--count must be >= 1 and --real-every in 1..{NODE_QUEUE - 1}")
@@ -302,11 +298,10 @@ def main() -> int:
         result = run(args, Path(folder))
     for key, value in result.items():
         print(f"{key:20s} {value}")
-    if args.json:
-        args.json.write_text(json.dumps(result, indent=1), encoding="utf-8")
+    harness.write_json(args.json, result)
     print("PASS" if result["ok"] else "FAIL")
     return 0 if result["ok"] else 1
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

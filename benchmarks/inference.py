@@ -1,8 +1,8 @@
 """Detector inference latency on a real 64-beam KITTI frame: decoded points -> boxes.
 
-    .venv/bin/python benchmarks/inference.py [--config second_small pillars_small ...]
+    .venv/bin/python -m benchmarks.inference [--config second_small pillars_small ...]
         [--frame FILE.bin] [--threads 2] [--repeats 20] [--fp32] [--nchw] [--checkpoint CKPT]
-    .venv/bin/python benchmarks/inference.py --engines [--checkpoint CKPT]   # shipped model
+    .venv/bin/python -m benchmarks.inference --engines [--checkpoint CKPT]   # shipped model
 
 ``--engines`` times the same frame through every way of running the dense layers: PyTorch bf16
 and fp32 (channels-last and NCHW), ONNX Runtime fp32, and what ``auto`` picks on this machine.
@@ -19,31 +19,23 @@ from __future__ import annotations
 
 import argparse
 import copy
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from dadt_ros.compute.cpu import probe_cpu  # noqa: E402
-from dadt_ros.compute.precision import set_precision_override  # noqa: E402
-from dadt_ros.data.pointfiles import read_kitti_bin  # noqa: E402
-from dadt_ros.models import build_detector, load_checkpoint, load_config, points_to_batch  # noqa: E402
-from dadt_ros.models.detector import bf16_autocast  # noqa: E402
-from dadt_ros.models.pretrained import default_checkpoint_path  # noqa: E402
-from dadt_ros.models.serving import prepare_for_inference  # noqa: E402
-from dadt_ros.models.voxelize import voxelize  # noqa: E402
-from dadt_ros.paths import shared_data_dir  # noqa: E402
+from benchmarks import harness
+from dadt_ros.compute.precision import set_precision_override
+from dadt_ros.data.pointfiles import read_kitti_bin
+from dadt_ros.models import build_detector, load_checkpoint, load_config, points_to_batch
+from dadt_ros.models.detector import bf16_autocast
+from dadt_ros.models.pretrained import default_checkpoint_path
+from dadt_ros.models.serving import prepare_for_inference
+from dadt_ros.models.voxelize import voxelize
+from dadt_ros.paths import shared_data_dir
 
 DEFAULT_FRAME = shared_data_dir() / "kitti_object_sample" / "training" / "velodyne" / "000000.bin"
-
-
-def percentile(values: list[float], q: float) -> float:
-    return float(np.percentile(np.asarray(values), q))
 
 
 def dense(model, canvas):
@@ -60,20 +52,20 @@ def dense(model, canvas):
 def stage_times(model, points: np.ndarray) -> dict[str, float]:
     timings = {}
     with torch.no_grad():
-        t = time.perf_counter()
-        batch = points_to_batch([points])
-        encoder = model.backbone.encoder_3d
-        voxels = voxelize(batch["points"], encoder.grid, 1)
-        timings["voxelise"] = time.perf_counter() - t
-        t = time.perf_counter()
-        bev = encoder.encode(voxels)
-        timings["encoder_3d"] = time.perf_counter() - t
-        t = time.perf_counter()
-        out = dense(model, bev)
-        timings["dense"] = time.perf_counter() - t
-        t = time.perf_counter()
-        detections = model.decode(out)
-        timings["decode"] = time.perf_counter() - t
+        with harness.Stopwatch() as voxelise:
+            batch = points_to_batch([points])
+            encoder = model.backbone.encoder_3d
+            voxels = voxelize(batch["points"], encoder.grid, 1)
+        with harness.Stopwatch() as encoder_3d:
+            bev = encoder.encode(voxels)
+        with harness.Stopwatch() as dense_layers:
+            out = dense(model, bev)
+        with harness.Stopwatch() as decode:
+            detections = model.decode(out)
+    timings["voxelise"] = voxelise.seconds
+    timings["encoder_3d"] = encoder_3d.seconds
+    timings["dense"] = dense_layers.seconds
+    timings["decode"] = decode.seconds
     timings["voxels"] = len(voxels.coords)
     timings["detections"] = len(detections[0])
     return timings
@@ -83,11 +75,7 @@ def run(name: str, model, points: np.ndarray, repeats: int, warmup: int) -> None
     model.eval()
     for _ in range(warmup):
         model.predict([points])
-    totals = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        model.predict([points])
-        totals.append(time.perf_counter() - t)
+    totals = harness.time_calls(lambda: model.predict([points]), repeats, warmup=0)
     stages = [stage_times(model, points) for _ in range(max(3, repeats // 2))]
     grid = model.bev_grid
     print(
@@ -96,16 +84,10 @@ def run(name: str, model, points: np.ndarray, repeats: int, warmup: int) -> None
         f"engine={'onnxruntime' if model.dense_engine is not None else 'torch'}, "
         f"{int(stages[0]['voxels'])} voxels, {int(stages[0]['detections'])} boxes"
     )
-    print(
-        f"  end-to-end  p50 {1e3 * percentile(totals, 50):7.1f} ms   "
-        f"p95 {1e3 * percentile(totals, 95):7.1f} ms   min {1e3 * min(totals):7.1f} ms"
-    )
+    print(f"  end-to-end  {harness.format_ms(totals)}")
     for key in ("voxelise", "encoder_3d", "dense", "decode"):
         values = [s[key] for s in stages]
-        print(
-            f"  {key:<11} p50 {1e3 * statistics.median(values):7.1f} ms   "
-            f"min {1e3 * min(values):7.1f} ms"
-        )
+        print(f"  {key:<11} {harness.format_ms(values, ('p50', 'min'))}")
 
 
 def compare_engines(checkpoint, points: np.ndarray, args: argparse.Namespace) -> int:
@@ -141,7 +123,7 @@ def compare_engines(checkpoint, points: np.ndarray, args: argparse.Namespace) ->
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = harness.parser(__doc__, json_option=False)
     parser.add_argument("--config", nargs="+", default=["second_small", "pillars_small"])
     parser.add_argument("--checkpoint", help="time this trained checkpoint instead of --config")
     parser.add_argument("--frame", type=Path, default=DEFAULT_FRAME)
@@ -162,11 +144,7 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     points = read_kitti_bin(args.frame)
     print(f"frame {args.frame.name}: {len(points)} points, torch threads {torch.get_num_threads()}")
-    features = probe_cpu()
-    print(
-        f"cpu: {features.model_name}; torch capability {features.capability}, native bf16 "
-        f"{features.native_bf16}, ONEDNN_MAX_CPU_ISA {features.onednn_max_isa or '-'}"
-    )
+    print(harness.cpu_line())
     if args.engines:
         return compare_engines(args.checkpoint or default_checkpoint_path(), points, args)
     if args.checkpoint:
@@ -186,4 +164,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -1,7 +1,7 @@
 """End-to-end latency of the inference node: a cloud published in this process at 10 Hz, its
 detections received back in this process, the node running in another; and the swap gap.
 
-    .venv/bin/python benchmarks/inference_node.py [--frames 100] [--rate 10] [--threads 1]
+    .venv/bin/python -m benchmarks.inference_node [--frames 100] [--rate 10] [--threads 1]
         [--frame FILE.bin] [--qos sensor_data]
 
 The cloud is KITTI drive 0005 frame 000000 when the test cache holds it (test/conftest.py
@@ -30,9 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from dadt_ros.paths import REPO_DIR, cache_dir  # noqa: E402
+from benchmarks import harness
+from dadt_ros.paths import REPO_DIR, cache_dir
 
 KITTI_FRAME = cache_dir() / "kitti_0005" / "training" / "velodyne" / "000000.bin"
 START_NS = 1_900_000_000_000_000_000
@@ -119,8 +118,7 @@ class NodeProcess:
 def percentiles(values_s: list[float]) -> str:
     if not values_s:
         return "no samples"
-    p50, p95 = np.percentile(np.asarray(values_s) * 1e3, [50, 95])
-    return f"p50 {p50:7.1f} ms  p95 {p95:7.1f} ms  max {1e3 * max(values_s):7.1f} ms"
+    return harness.format_ms(values_s, ("p50", "p95", "max"))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -142,13 +140,7 @@ def bare_predict(checkpoint: Path, points: np.ndarray, threads: int, repeats: in
     torch.set_num_threads(threads or inference_threads())  # as the node picks them
     model, _, plan = load_for_serving(checkpoint)
     print(f"serving here: {plan.summary()}")
-    model.predict([points], 0.3)
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        model.predict([points], 0.3)
-        times.append(time.perf_counter() - start)
-    return percentiles(times)
+    return percentiles(harness.time_calls(lambda: model.predict([points], 0.3), repeats))
 
 
 def measure(
@@ -255,6 +247,7 @@ def measure(
     around = [g for t, g in zip(arrivals[1:], gaps, strict=True) if 0 <= t - swap_stamp_at < 5.0]
     last = diagnostics[-1] if diagnostics else {}
     validated = node.wait_for(r"validated in (\d+) ms", 1).group(1)
+    print(harness.cpu_line())
     print(f"received {len(latencies)} of {len(published)} (node: skipped {last.get('skipped')})")
     print(f"end to end (publish -> detections here)  {percentiles(latencies)}")
     print(f"model alone (predict in one process)    {model_alone}")
@@ -262,7 +255,9 @@ def measure(
         f"in the node (callback -> published)     p50 {last.get('latency_p50_ms')} ms  "
         f"p95 {last.get('latency_p95_ms')} ms"
     )
-    print(f"detections interval                     median {1e3 * np.median(gaps):7.1f} ms")
+    print(
+        f"detections interval                     median {1e3 * harness.percentile(gaps, 50):7.1f} ms"
+    )
     print(
         f"swap: validated in {validated} ms off the worker; gap in the node "
         f"{last.get('swap_gaps_ms')} ms; longest interval after the update "
@@ -273,7 +268,7 @@ def measure(
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = harness.parser(__doc__, json_option=False)
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--rate", type=float, default=10.0)
     parser.add_argument("--threads", type=int, default=0, help="threads of the node (0: auto)")
@@ -283,4 +278,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -1,6 +1,6 @@
 """PLBG speed and accuracy on a real ~120k-point KITTI HDL-64E frame, 64 -> 32 beams.
 
-    .venv/bin/python benchmarks/plbg.py [--runs 20] [--file scan.bin]
+    .venv/bin/python -m benchmarks.plbg [--runs 20] [--file scan.bin]
 
 Times ``pseudo_low_beam`` end to end (beam fit + assignment + selection) for both clustering
 methods, with and without the geometry correction, and with a model fitted beforehand (what a
@@ -19,14 +19,17 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from functools import partial  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from benchmarks import harness  # noqa: E402
 from dadt_ros.beams import (  # noqa: E402
+    PLBGResult,
     fit_beam_model,
     kitti_scan_rows,
     pseudo_low_beam,
@@ -60,20 +63,21 @@ def synthetic_frame(columns: int = 1900, seed: int = 0) -> tuple[np.ndarray, np.
     return np.column_stack([xyz, rng.random(len(el))]).astype(np.float32), rows
 
 
-def bench(run, runs: int) -> tuple[np.ndarray, np.ndarray, object]:
+def bench(run: Callable[[], PLBGResult], runs: int) -> tuple[np.ndarray, np.ndarray, PLBGResult]:
     """Wall and CPU milliseconds per run (CPU time is what a busy shared machine distorts least)."""
-    result = run()  # warm-up: imports, first-touch allocations
-    wall, cpu = [], []
-    for _ in range(runs):
-        start, start_cpu = time.perf_counter(), time.process_time()
-        result = run()
-        wall.append(time.perf_counter() - start)
+    results, cpu = [run()], []  # warm-up: imports, first-touch allocations
+
+    def timed_run() -> None:
+        start_cpu = time.process_time()
+        results[0] = run()
         cpu.append(time.process_time() - start_cpu)
-    return np.asarray(wall) * 1e3, np.asarray(cpu) * 1e3, result
+
+    wall = harness.time_calls(timed_run, runs, warmup=0)
+    return np.asarray(wall) * 1e3, np.asarray(cpu) * 1e3, results[0]
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="PLBG 64 -> 32 speed and accuracy")
+    parser = harness.parser(__doc__, json_option=False)
     parser.add_argument("--runs", type=int, default=20)
     parser.add_argument("--file", type=Path, default=None, help="KITTI .bin (default: real data)")
     args = parser.parse_args(argv)
@@ -85,9 +89,10 @@ def main(argv: list[str] | None = None) -> int:
     else:
         points, rows = synthetic_frame()
         print(f"frame: synthetic 64-beam scan ({len(points)} points; real data not found)")
+    print(harness.cpu_line())
     valid = (rows >= 0) & (rows < 64)
     model = fit_beam_model(points)
-    cases = [
+    cases: list[tuple[str, dict[str, Any]]] = [
         ("histogram, geometry auto (default)", dict(method="histogram")),
         ("kmeans (sklearn), geometry auto", dict(method="kmeans")),
         # Without the correction the beam count is overestimated (76 on KITTI 0005): give it.
@@ -104,11 +109,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{'beams':>5s} {'kept':>6s} {'on row':>7s}"
     )
     for name, options in cases:
-        ms, cpu, result = bench(lambda o=options: pseudo_low_beam(points, 32, **o), args.runs)
-        p50, p95 = np.percentile(ms, [50, 95])
+        ms, cpu, result = bench(partial(pseudo_low_beam, points, 32, **options), args.runs)
+        p50, p95 = harness.percentile(ms, 50), harness.percentile(ms, 95)
         on_row = ring_agreement(result.assignment.labels, rows, valid)
         print(
-            f"{name:44s} {ms.min():7.1f} {p50:7.1f} {p95:7.1f} {np.median(cpu):7.1f} "
+            f"{name:44s} {ms.min():7.1f} {p50:7.1f} {p95:7.1f} {harness.percentile(cpu, 50):7.1f} "
             f"{result.beams_found:5d} "
             f"{result.mask.mean():6.1%} {on_row:7.2%}"
         )
@@ -117,4 +122,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -1,17 +1,16 @@
 """PointCloud2 codec speed: a 120k-point x, y, z, intensity float32 cloud, numpy vs a struct loop.
 
 Targets: decode (``cloud_to_xyzi``) <= 1 ms, encode (``xyzi_to_cloud_fields``) <= 2 ms.
-Run: ``.venv/bin/python benchmarks/pointcloud_codec.py``.
+Run: ``.venv/bin/python -m benchmarks.pointcloud_codec [--json OUT.json]``.
 """
 
 from __future__ import annotations
 
 import struct
-import time
-from collections.abc import Callable
 
 import numpy as np
 
+from benchmarks import harness
 from dadt_ros.pointcloud import (
     PointCloud2Data,
     cloud_to_array,
@@ -45,17 +44,8 @@ def naive_encode(points: np.ndarray) -> bytes:
     return bytes(out)
 
 
-def timings_ms(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
-    fn()  # warm-up
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        samples.append((time.perf_counter() - start) * 1e3)
-    return float(np.percentile(samples, 50)), float(np.percentile(samples, 95))
-
-
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
+    args = harness.parser(__doc__).parse_args(argv)
     rng = np.random.default_rng(0)
     points = rng.normal(scale=20.0, size=(NUM_POINTS, 4)).astype(np.float32)
     ring = rng.integers(0, 64, NUM_POINTS)
@@ -73,12 +63,16 @@ def main() -> None:
         ("baseline decode struct loop", lambda: naive_decode(cloud), 5),
         ("baseline encode struct loop", lambda: naive_encode(points), 5),
     ]
+    print(harness.cpu_line())
     print(f"{NUM_POINTS} points, x/y/z/intensity float32")
     print(f"{'case':40s} {'p50 ms':>9s} {'p95 ms':>9s}")
+    result = {}
     for name, fn, repeats in cases:
-        p50, p95 = timings_ms(fn, repeats)
-        print(f"{name:40s} {p50:9.3f} {p95:9.3f}")
+        result[name] = summary = harness.summary_ms(harness.time_calls(fn, repeats))
+        print(f"{name:40s} {summary['p50']:9.3f} {summary['p95']:9.3f}")
+    harness.write_json(args.json, result)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -1,21 +1,22 @@
 """Reader throughput: KITTI 0005 frames through KittiDataset (full scan and camera-FOV crop),
 CRC-32C, and decoding a synthetic Waymo frame with a full-size TOP range image.
 
-Run: ``.venv/bin/python benchmarks/readers.py [--repeat N]``. Needs ../shared/data for KITTI
+Run: ``.venv/bin/python -m benchmarks.readers [--repeat N]``. Needs ../shared/data for KITTI
 (extracted once into the project cache, as the tests do).
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import tarfile
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks import harness
 from dadt_ros.data.kitti import KittiDataset
 from dadt_ros.data.waymo import (
     LaserCalibration,
@@ -47,9 +48,7 @@ def time_frames(dataset: KittiDataset, repeat: int) -> np.ndarray:
     times = []
     for _ in range(repeat):
         for i in range(len(dataset)):
-            start = time.perf_counter()
-            dataset[i]
-            times.append(time.perf_counter() - start)
+            times += harness.time_calls(partial(dataset.__getitem__, i), 1, warmup=0)
     return np.asarray(times)
 
 
@@ -57,7 +56,7 @@ def report(name: str, seconds: np.ndarray) -> None:
     ms = seconds * 1e3
     print(
         f"{name:34s} {1.0 / seconds.mean():7.1f} frames/s   "
-        f"p50 {np.percentile(ms, 50):6.2f} ms  p90 {np.percentile(ms, 90):6.2f} ms  "
+        f"p50 {harness.percentile(ms, 50):6.2f} ms  p90 {harness.percentile(ms, 90):6.2f} ms  "
         f"max {ms.max():6.2f} ms  (n={len(ms)})"
     )
 
@@ -76,12 +75,7 @@ def bench_kitti(repeat: int) -> None:
 def bench_crc() -> None:
     for size in (4 << 10, 64 << 10, 1 << 20, 16 << 20):
         data = os.urandom(size)
-        runs = []
-        for _ in range(3):
-            start = time.perf_counter()
-            crc32c(data)
-            runs.append(time.perf_counter() - start)
-        best = min(runs)
+        best = min(harness.time_calls(partial(crc32c, data), 3, warmup=0))
         print(
             f"crc32c {size >> 10:6d} KiB                 {size / best / 1e6:7.1f} MB/s   {best * 1e3:8.2f} ms"
         )
@@ -117,14 +111,16 @@ def bench_waymo(repeat: int) -> None:
     report("Waymo frame 64x2650 range image", np.asarray(times))
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> int:
+    parser = harness.parser(__doc__, json_option=False)
     parser.add_argument("--repeat", type=int, default=1, help="passes over the KITTI frames")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    print(harness.cpu_line())
     bench_kitti(args.repeat)
     bench_crc()
     bench_waymo(max(5, args.repeat * 5))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

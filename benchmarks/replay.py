@@ -7,7 +7,7 @@ extracted under ``.cache/kitti_0005`` (the test fixtures do that), else syntheti
 frames. Latency is the subscriber's callback time minus the DDS source timestamp the publisher
 stamped at ``publish()`` (one host, one clock).
 
-Run: ``.venv/bin/python benchmarks/replay.py``.
+Run: ``.venv/bin/python -m benchmarks.replay [--json OUT.json]``.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks import harness
 from dadt_ros.data.bags import write_bag
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.paths import REPO_DIR, cache_dir
@@ -155,8 +156,8 @@ def measure(bag: Path, qos: str, *extra: str) -> dict:
         "received": len(latencies),
         "publish_hz": published / wall_s if wall_s else float("nan"),
         "receive_hz": (len(times) - 1) / span if len(times) > 1 else float("nan"),
-        "p50": float(np.percentile(latencies, 50)) if len(latencies) else float("nan"),
-        "p95": float(np.percentile(latencies, 95)) if len(latencies) else float("nan"),
+        "p50": harness.percentile(latencies, 50),
+        "p95": harness.percentile(latencies, 95),
         "mb": float(np.mean(receiver.sizes)) / 1e6 if receiver.sizes else float("nan"),
     }
 
@@ -171,18 +172,21 @@ def decode_ms(bag: Path) -> float:
 
     samples = []
     for message in read_raw_messages(bag, ["/points"]):
-        start = time.perf_counter()
-        cloud_to_xyzi(deserialize_message(message.data, PointCloud2))
-        samples.append((time.perf_counter() - start) * 1e3)
-    return float(np.median(samples))
+        with harness.Stopwatch() as watch:
+            cloud_to_xyzi(deserialize_message(message.data, PointCloud2))
+        samples.append(watch.seconds * 1e3)
+    return harness.percentile(samples, 50)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
+    args = harness.parser(__doc__).parse_args(argv)
     frames, source = load_frames()
+    result: dict[str, object] = {"frames": len(frames), "source": source}
     with tempfile.TemporaryDirectory() as tmp:
         bag = write_bag(Path(tmp) / "bench.mcap", frames).path
         points = np.mean([len(f.points) for f in frames])
-        print(f"frames: {len(frames)} x {points:.0f} points from {source}; {os.cpu_count()} CPUs")
+        print(f"frames: {len(frames)} x {points:.0f} points from {source}")
+        print(harness.cpu_line())
         print(
             f"{'run':34s} {'sent':>5s} {'got':>5s} {'MB':>5s} {'pub Hz':>7s} {'recv Hz':>8s} "
             f"{'p50 ms':>7s} {'p95 ms':>7s}"
@@ -202,13 +206,16 @@ def main() -> None:
             ),
         ]
         for name, qos, extra in runs:
-            r = measure(bag, qos, *extra)
+            result[name] = r = measure(bag, qos, *extra)
             print(
                 f"{name:34s} {r['published']:5d} {r['received']:5d} {r['mb']:5.2f} "
                 f"{r['publish_hz']:7.1f} {r['receive_hz']:8.1f} {r['p50']:7.2f} {r['p95']:7.2f}"
             )
-        print(f"decode after receipt (deserialize + cloud_to_xyzi), p50: {decode_ms(bag):.2f} ms")
+        result["decode_p50_ms"] = decode = decode_ms(bag)
+        print(f"decode after receipt (deserialize + cloud_to_xyzi), p50: {decode:.2f} ms")
+    harness.write_json(args.json, result)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

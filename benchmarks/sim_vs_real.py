@@ -1,6 +1,6 @@
 """Simulated HDL-64E frames vs the real KITTI drive 0005 frames: numbers and pictures.
 
-    .venv/bin/python benchmarks/sim_vs_real.py [--sim-frames 40] [--real-every 2] [--no-images]
+    .venv/bin/python -m benchmarks.sim_vs_real [--sim-frames 40] [--real-every 2] [--no-images]
 
 Prints points per frame, points per beam, fraction of ground returns, range and intensity
 quantiles and points per box vs distance for both, and writes docs/images/sim_*.png. The real
@@ -10,13 +10,13 @@ as the test fixture does.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tarfile
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks import harness
 from dadt_ros.paths import REPO_DIR, cache_dir, shared_data_dir
 from dadt_ros.sim import PROFILES, simulate
 
@@ -144,7 +144,7 @@ def bev(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = harness.parser(__doc__, json_option=False)
     parser.add_argument("--sim-frames", type=int, default=40, help="two frames per scene")
     parser.add_argument("--real-every", type=int, default=2, help="use every n-th real frame")
     parser.add_argument("--seed", type=int, default=0)
@@ -245,4 +245,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -1,7 +1,7 @@
 """Soak: a labelled bag replayed in a loop at its recorded 10 Hz into the inference and the
 adaptation node for ``--minutes``, an adaptation run requested every ``--adapt-every`` minutes.
 
-    .venv/bin/python benchmarks/soak.py [--minutes 5] [--adapt-every 3] [--bag X.mcap]
+    .venv/bin/python -m benchmarks.soak [--minutes 5] [--adapt-every 3] [--bag X.mcap]
         [--checkpoint M.pt] [--steps 20] [--json OUT.json]
 
 The bag is the real KITTI drive 0005 (its first ``--kitti-frames`` frames, converted once as
@@ -25,7 +25,6 @@ when no process crashed. The 60-minute soak is ``--minutes 60``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import random
 import sys
@@ -36,9 +35,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from dadt_ros.paths import cache_dir, config_dir  # noqa: E402
+from benchmarks import harness
+from dadt_ros.paths import cache_dir, config_dir
 
 WARM_UP_MIN = 5  # memory growth is measured from here (the issue's target)
 
@@ -323,7 +321,7 @@ class Soak:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = harness.parser(__doc__)
     parser.add_argument("--minutes", type=float, default=5.0)
     parser.add_argument("--adapt-every", type=float, default=3.0, help="minutes; 0: never")
     parser.add_argument("--bag", type=Path, help="labelled bag (default: KITTI 0005, see above)")
@@ -333,7 +331,6 @@ def main() -> int:
     parser.add_argument(
         "--sample-s", type=float, default=60.0, help="seconds per printed line (a 'minute')"
     )
-    parser.add_argument("--json", type=Path, help="write the result here too")
     parser.add_argument("--work-dir", type=Path, help="buffer and logs (default: a temporary one)")
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -353,10 +350,9 @@ def main() -> int:
     print(f"  RSS growth % (after minute {WARM_UP_MIN} when run that long): {growth}")
     for target, met in result.targets.items():
         print(f"  {'PASS' if met else 'FAIL'} {target}")
-    if args.json:
-        args.json.write_text(json.dumps(asdict(result), indent=1), encoding="utf-8")
+    harness.write_json(args.json, asdict(result))
     return 1 if result.crashes else 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -1,7 +1,7 @@
 """Training cost per frame: forward + backward + optimiser step, batch of 4.
 
-    .venv/bin/python benchmarks/training.py [--config second_small pillars_small ...]
-        [--steps 8] [--threads 2] [--batch-size 4] [--fp32]
+    .venv/bin/python -m benchmarks.training [--config second_small pillars_small ...]
+        [--steps 8] [--threads 2] [--batch-size 4] [--fp32] [--json OUT.json]
 
 Frames are the three real KITTI object sample frames (with the config's augmentation, ground-truth
 sampling included), or synthetic frames when the shared data is absent. Prints the data pipeline
@@ -10,28 +10,23 @@ time per batch and the p50/p95 step time per frame.
 
 from __future__ import annotations
 
-import argparse
 import copy
-import sys
 import tempfile
-import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from dadt_ros.models import build_detector, load_config  # noqa: E402
-from dadt_ros.paths import shared_data_dir  # noqa: E402
-from dadt_ros.train import (  # noqa: E402
+from benchmarks import harness
+from dadt_ros.models import build_detector, load_config
+from dadt_ros.paths import shared_data_dir
+from dadt_ros.train import (
     AugmentConfig,
     DetectionDataset,
     TrainConfig,
     Trainer,
     collate,
 )
-from dadt_ros.train.synthetic import synthetic_frames  # noqa: E402
+from dadt_ros.train.synthetic import synthetic_frames
 
 
 def load_frames() -> tuple[list, str]:
@@ -45,7 +40,7 @@ def load_frames() -> tuple[list, str]:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = harness.parser(__doc__)
     parser.add_argument("--config", nargs="+", default=["second_small", "pillars_small"])
     parser.add_argument("--steps", type=int, default=8)
     parser.add_argument("--warmup", type=int, default=2)
@@ -55,6 +50,8 @@ def main() -> int:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     frames, source = load_frames()
+    print(harness.cpu_line())
+    result: dict[str, object] = {"frames": source, "batch_size": args.batch_size}
     print(
         f"{source}: {len(frames)} frames, batch {args.batch_size}, torch threads {torch.get_num_threads()}"
     )
@@ -81,12 +78,13 @@ def main() -> int:
         batches, data_times = [], []
         for step in range(args.steps + args.warmup):
             dataset.set_epoch(step)
-            t = time.perf_counter()
-            items = [
-                dataset[(step * args.batch_size + i) % len(dataset)] for i in range(args.batch_size)
-            ]
-            batches.append(collate(items))
-            data_times.append(time.perf_counter() - t)
+            with harness.Stopwatch() as watch:
+                items = [
+                    dataset[(step * args.batch_size + i) % len(dataset)]
+                    for i in range(args.batch_size)
+                ]
+                batches.append(collate(items))
+            data_times.append(watch.seconds)
         with tempfile.TemporaryDirectory() as out:
             trainer = Trainer(
                 model,
@@ -99,17 +97,24 @@ def main() -> int:
             )
             step_times = []
             for step, batch in enumerate(batches):
-                t = time.perf_counter()
-                trainer.train_step(batch)
+                with harness.Stopwatch() as watch:
+                    trainer.train_step(batch)
                 if step >= args.warmup:
-                    step_times.append(time.perf_counter() - t)
-        per_frame = np.asarray(step_times) / args.batch_size * 1e3
+                    step_times.append(watch.seconds)
+        data_ms = harness.summary_ms(np.asarray(data_times) / args.batch_size)
+        step_ms = harness.summary_ms(np.asarray(step_times) / args.batch_size)
+        result[name] = {
+            "bf16": model.bf16,
+            "data_ms_per_frame": data_ms,
+            "step_ms_per_frame": step_ms,
+        }
         print(
-            f"{name}: bf16={model.bf16}  data {1e3 * np.median(data_times) / args.batch_size:6.1f} ms/frame  "
-            f"step p50 {np.percentile(per_frame, 50):6.1f} ms/frame  p95 {np.percentile(per_frame, 95):6.1f} ms/frame"
+            f"{name}: bf16={model.bf16}  data {data_ms['p50']:6.1f} ms/frame  "
+            f"step p50 {step_ms['p50']:6.1f} ms/frame  p95 {step_ms['p95']:6.1f} ms/frame"
         )
+    harness.write_json(args.json, result)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

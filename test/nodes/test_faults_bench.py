@@ -18,8 +18,6 @@ from ros_harness import ros_env, scaled  # noqa: E402
 from dadt_ros.data.bags import write_bag  # noqa: E402
 from dadt_ros.paths import REPO_DIR  # noqa: E402
 
-BENCHMARKS = REPO_DIR / "benchmarks"
-
 
 def _run(argv: list[str], timeout: float) -> subprocess.CompletedProcess:
     done = subprocess.run(
@@ -39,7 +37,7 @@ def test_soak_for_half_a_minute_crashes_nothing_and_accounts_for_every_cloud(ros
     bag = write_bag(tmp_path / "sim.mcap", sensor_frames(20, seed=3)).path
     checkpoint = tiny_checkpoint(tmp_path / "v0.pt")
     out = tmp_path / "soak.json"
-    argv = [str(BENCHMARKS / "soak.py"), "--minutes", "0.5", "--sample-s", "10"]
+    argv = ["-m", "benchmarks.soak", "--minutes", "0.5", "--sample-s", "10"]
     argv += ["--adapt-every", "0.1", "--steps", "2", "--bag", str(bag)]
     argv += ["--checkpoint", str(checkpoint), "--json", str(out)]
     argv += ["--work-dir", str(tmp_path / "work")]
@@ -66,7 +64,7 @@ def test_soak_for_half_a_minute_crashes_nothing_and_accounts_for_every_cloud(ros
 
 def test_fuzz_with_a_few_hundred_malformed_clouds(ros_domain, tmp_path):
     out = tmp_path / "fuzz.json"
-    done = _run([str(BENCHMARKS / "fuzz.py"), "--count", "300", "--json", str(out)], 100)
+    done = _run(["-m", "benchmarks.fuzz", "--count", "300", "--json", str(out)], 100)
     assert done.returncode == 0, done.stdout + done.stderr
     result = json.loads(out.read_text())
     assert result["ok"] and result["crashes"] == 0 and result["alive_at_end"]
