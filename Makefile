@@ -21,9 +21,9 @@ demo: setup
 	@bash scripts/demo.sh
 
 lint: setup
-	$(VENV)/bin/ruff check dadt_ros test benchmarks
+	$(VENV)/bin/ruff check dadt_ros research test benchmarks
 	$(VENV)/bin/mypy --config-file mypy.ini
-	$(VENV)/bin/ruff format --check dadt_ros test benchmarks
+	$(VENV)/bin/ruff format --check dadt_ros research test benchmarks
 
 test: lint
 	$(VENV)/bin/pytest $(PYTEST_ARGS)

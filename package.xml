@@ -46,7 +46,6 @@
   <exec_depend>python3-pytorch-pip</exec_depend>
   <exec_depend>python3-spconv-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-umap-learn-pip</exec_depend>
   <exec_depend>python3-onnx-pip</exec_depend>
   <exec_depend>python3-onnxruntime-pip</exec_depend>
 

@@ -7,7 +7,7 @@ both ``benchmarks`` and ``dadt_ros`` on the import path, no ``sys.path`` edit ne
 
 A new benchmark ``benchmarks/<name>.py`` is written so::
 
-    from benchmarks.harness import cpu_line, parser, summary_ms, time_calls, write_json
+    from benchmarks.harness import cpu_line, format_ms, parser, summary_ms, time_calls, write_json
 
     def main(argv: list[str] | None = None) -> int:
         args = parser(__doc__).parse_args(argv)   # adds --json PATH

@@ -18,7 +18,7 @@ if [ "${ROS_DISTRO:-}" = "jazzy" ] && [ -d /opt/ros/jazzy ]; then
 fi
 
 # 1. Virtual environment and pinned packages.
-req_files=(requirements.txt requirements-lock.txt)
+req_files=(requirements.txt research/requirements.txt requirements-lock.txt)
 [ $use_system_ros = 0 ] && req_files+=(requirements-ros.txt)
 want="$(hash_of "${req_files[@]}")-$use_system_ros"
 if [ "$(cat "$venv/.requirements-stamp" 2>/dev/null)" != "$want" ]; then
@@ -32,7 +32,7 @@ if [ "$(cat "$venv/.requirements-stamp" 2>/dev/null)" != "$want" ]; then
   fi
   say "installing pinned packages (first run: a few minutes)"
   "$venv/bin/python" -m pip install -q --disable-pip-version-check "setuptools>=77.0.3,<80" wheel
-  reqs=(-r requirements.txt)
+  reqs=(-r requirements.txt -r research/requirements.txt)
   [ $use_system_ros = 0 ] && reqs+=(-r requirements-ros.txt)
   "$venv/bin/python" -m pip install -q --disable-pip-version-check -c requirements-lock.txt "${reqs[@]}"
   echo "$want" > "$venv/.requirements-stamp"

@@ -23,7 +23,6 @@ PYTHON_KEYS = {
     "torch": "python3-pytorch-pip",
     "spconv": "python3-spconv-pip",
     "rosbags": "python3-rosbags-pip",
-    "umap": "python3-umap-learn-pip",
     "onnx": "python3-onnx-pip",
     "onnxruntime": "python3-onnxruntime-pip",
 }
@@ -31,7 +30,6 @@ PIP_ONLY = {
     "torch",
     "spconv",
     "rosbags",
-    "umap",
     "onnx",
     "onnxruntime",
 }  # not packaged for Ubuntu in usable versions

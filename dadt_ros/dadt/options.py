@@ -9,7 +9,7 @@ Everything that sets these options is built from this table or checked against i
   and ``config/adaptation_node.yaml`` lists them with the node's defaults;
 - :class:`dadt_ros.runtime.adaptation.AdaptationConfig` is :class:`FinetuneOptions` plus the
   gate's and the worker's settings;
-- the experiment cells (:mod:`dadt_ros.dadt.experiments.cells`) name their options as here.
+- the experiment cells (:mod:`research.experiments.cells`) name their options as here.
 
 Adding an option is one entry in :data:`OPTIONS`, its field in :class:`FinetuneOptions`, and the
 tuner's use of it. This module imports neither torch nor rclpy, so the node and the CLI can read it

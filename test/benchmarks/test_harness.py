@@ -83,5 +83,11 @@ def test_a_benchmark_runs_as_a_module_without_path_edits(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "cpu: " in done.stdout and "evaluate_kitti" in done.stdout
     result = json.loads(out.read_text())
-    assert set(result) == {"iou_3d_dense", "iou_3d_spread", "evaluate_kitti", "evaluate_waymo", "cpu"}
+    assert set(result) == {
+        "iou_3d_dense",
+        "iou_3d_spread",
+        "evaluate_kitti",
+        "evaluate_waymo",
+        "cpu",
+    }
     assert result["evaluate_kitti"]["n"] == 1
