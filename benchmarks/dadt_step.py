@@ -1,6 +1,7 @@
 """Cost of one finetuning step, vanilla vs DADT, and what the teacher and each loss add.
 
     .venv/bin/python -m benchmarks.dadt_step [--threads 2] [--steps 5] [--batch-size 4]
+                                             [--device auto|cpu|cuda[:N]]
 
 Uses the shipped model and simulated HDL-64E frames (4 simulated on the fly). Prints the median
 seconds per step (forward, backward, AdamW) of: vanilla (L_det), DADT without L_c, DADT without
@@ -13,6 +14,8 @@ import numpy as np
 import torch
 
 from benchmarks import harness
+from dadt_ros.compute.device import choose_device
+from dadt_ros.compute.options import device_argument
 from dadt_ros.compute.precision import set_precision_override
 from dadt_ros.dadt.losses import context_similarity_loss, pool_object_features
 from dadt_ros.dadt.objective import (
@@ -27,11 +30,19 @@ from dadt_ros.models.checkpoint import load_checkpoint
 from dadt_ros.models.pretrained import default_checkpoint_path
 from dadt_ros.sim import simulate
 from dadt_ros.train import DetectionDataset, DetectionLoss, collate
+from dadt_ros.train.dataset import batch_to
+
+_SYNC = [lambda: None]  # torch.cuda.synchronize on a GPU: its kernels run asynchronously
 
 
 def timed(fn, steps: int) -> float:
-    """Median seconds per call, after one warm-up call."""
-    return harness.percentile(harness.time_calls(fn, steps), 50)
+    """Median seconds per call (the device's queued work included), after one warm-up call."""
+
+    def synced() -> None:
+        fn()
+        _SYNC[0]()
+
+    return harness.percentile(harness.time_calls(synced, steps), 50)
 
 
 def direct_context_loss(f_t, f_s, teacher, student) -> torch.Tensor:
@@ -54,10 +65,15 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=5)
     parser.add_argument("--batch-size", type=int, default=4)
     parser.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    parser.add_argument("--device", type=device_argument, default="auto")
     args = parser.parse_args()
     set_precision_override(args.precision)
     torch.set_num_threads(args.threads)
-    model, _ = load_checkpoint(default_checkpoint_path())
+    device = choose_device(args.device)
+    if device.cuda:
+        _SYNC[0] = torch.cuda.synchronize
+    print(f"device {device.summary()}")
+    model, _ = load_checkpoint(default_checkpoint_path(), map_location=device.device)
     frames = list(simulate("hdl64", args.batch_size, seed=3, frames_per_scene=1))
     masked = [with_teacher_mask(f, np.ones(len(f.points), dtype=bool)) for f in frames]
     dataset = DetectionDataset(
@@ -66,7 +82,7 @@ def main() -> int:
         class_names=model.class_names,
         augment=None,
     )
-    batch = collate([dataset[i] for i in range(len(dataset))])
+    batch = batch_to(collate([dataset[i] for i in range(len(dataset))]), device.device)
     objects = sum(len(b) for b in _gt_lists(batch)[0])
     print(harness.cpu_line())
     print(

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from dadt_ros.data.shared_data import SharedDataMissing, kitti_0005_root
+from dadt_ros.data.shared_data import SharedDataMissing, kitti_0005_root, kitti_0005_test_root
 from dadt_ros.paths import REPO_DIR, shared_data_dir
 
 # One compute thread per process: tests start node subprocesses beside themselves, and OpenMP
@@ -25,6 +25,20 @@ os.environ.setdefault("ROS_DOMAIN_ID", "0")
 _domain_ids = itertools.count(10 + (os.getpid() % 50) * 4)
 
 
+@pytest.fixture(autouse=True)
+def _compute_choices_restored():
+    """``dadt`` commands run in-process set the device and precision for the whole process: put
+    them back, so that one test's ``--device``/``--precision`` never moves the next test's
+    models (on a GPU machine ``auto`` would otherwise leave every later test on the GPU)."""
+    from dadt_ros.compute import device, options, precision
+
+    saved = (options.current_options(), device.current_device(), precision.precision_override())
+    yield
+    options.set_current_options(saved[0])
+    device.set_current_device(saved[1])
+    precision.set_precision_override(saved[2])
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """``../shared/data``; tests that need it skip with a clear message when it is absent."""
@@ -39,6 +53,15 @@ def kitti_0005(shared_data: Path) -> Path:
     """Root (holding ``training/``) of the 132 labelled KITTI 0005 frames, extracted once to the cache."""
     try:
         return kitti_0005_root()
+    except SharedDataMissing as exc:
+        pytest.skip(str(exc))
+
+
+@pytest.fixture(scope="session")
+def kitti_0005_test(shared_data: Path) -> Path:
+    """Root of KITTI 0005's test split (frames 132-153, ``ImageSets/test.txt``): score only."""
+    try:
+        return kitti_0005_test_root()
     except SharedDataMissing as exc:
         pytest.skip(str(exc))
 

@@ -49,6 +49,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def handler(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
+    from dadt_ros.compute.device import current_device
     from dadt_ros.data.kitti import KittiDataset
     from dadt_ros.models import build_detector, load_config
     from dadt_ros.train import (
@@ -74,7 +75,7 @@ def handler(args: argparse.Namespace) -> int:
     frames = KittiDataset(args.data, split=args.split, fov_only=args.fov_only)
     if len(frames) == 0:
         raise ValueError(f"no labelled frames under {args.data}")
-    info = init_distributed()
+    info = init_distributed(device=current_device().device)  # --device, applied by dadt_ros.cli
     try:
         seed_everything(train_config.seed)
         model = build_detector(config["model"])

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from dadt_ros.beams import pseudo_low_beam
+from dadt_ros.compute.device import choose_device
 from dadt_ros.dadt.objective import DadtLoss, DadtWeights, bev_geometry
 from dadt_ros.dadt.options import (  # noqa: F401  (the enums are re-exported for callers)
     METHODS,
@@ -40,6 +41,7 @@ from dadt_ros.dadt.options import (  # noqa: F401  (the enums are re-exported fo
     TINY_VALIDATION_FRAMES,
     FinetuneOptions,
 )
+from dadt_ros.dadt.student import student_model
 from dadt_ros.dadt.teacher import frozen_teacher
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.kitti import DEFAULT_IMAGE_SIZE, fov_mask, is_real_kitti
@@ -213,59 +215,19 @@ def uses_camera_view(config: FinetuneConfig, frames: Sequence[LabelledFrame]) ->
     return bool(frames) and all(is_real_kitti(frame) for frame in frames)
 
 
-def per_class_keys(head: torch.nn.Module) -> set[str]:
-    """The state-dict keys of ``head`` with one row per class: the heatmap branch's output
-    layer (the center head's ``branches.heatmap`` Sequential ends in the per-class conv)."""
-    keys = [key for key in head.state_dict() if key.startswith("branches.heatmap.")]
-    if not keys:
-        return set()
-    last = max(int(key.split(".")[2]) for key in keys)
-    return {key for key in keys if key.split(".")[2] == str(last)}
-
-
-def carry_head(student: Detector, pretrained: Detector) -> list[str]:
-    """Copy ``pretrained``'s head into ``student``'s where it fits: every class-independent
-    tensor, and the per-class rows of the classes both know (by name). Returns the student's
-    classes that keep their fresh initialisation."""
-    old_names, new_names = pretrained.class_names, student.class_names
-    old_state = pretrained.dense_head.state_dict()
-    new_state = student.dense_head.state_dict()
-    rows = per_class_keys(student.dense_head)
-    pairs = [(new_names.index(n), old_names.index(n)) for n in new_names if n in old_names]
-    with torch.no_grad():
-        for key, value in new_state.items():
-            old = old_state.get(key)
-            if old is None:
-                continue
-            if key in rows:
-                for new_row, old_row in pairs:
-                    value[new_row].copy_(old[old_row])
-            elif old.shape == value.shape:
-                value.copy_(old)
-            else:
-                raise ValueError(
-                    f"head tensor {key} is {tuple(old.shape)} in the checkpoint but "
-                    f"{tuple(value.shape)} in the student: head 'keep' cannot carry it"
-                )
-    return [name for name in new_names if name not in old_names]
-
-
-def student_model(model: Detector, config: FinetuneConfig) -> tuple[Detector, list[str]]:
-    """The student: a copy of ``model``'s backbone, with ``config.classes`` (default: the
-    checkpoint's) and the head ``config.head`` says. Returns it and its classes whose head rows
-    start fresh (all with ``new``)."""
-    classes = config.class_names() or model.class_names
-    if classes == model.class_names:
-        student = copy.deepcopy(model)
-        if config.head == "keep":
-            return student, []
-    else:
-        student = Detector({**model.config, "class_names": list(classes)}).to(model.device)
-        student.backbone.load_state_dict(model.backbone.state_dict())
-    student.reset_head(config.seed)  # seeded, so rows that start fresh are reproducible
-    if config.head == "new":
-        return student, list(classes)
-    return student, carry_head(student, model)
+def copy_paste_augment(
+    augment: dict[str, Any] | None, copy_paste: int, class_names: Sequence[str]
+) -> dict[str, Any]:
+    """The finetune's augmentation: the pre-training's (or the config's) without its own
+    ground-truth sampling, whose counts were set for thousands of source frames; with
+    ``copy_paste`` > 0, sampling from the finetuning frames themselves, every trained class
+    filled up to ``copy_paste`` objects a scene (:class:`dadt_ros.train.augment.GroundTruthSampler`:
+    BEV-overlap check, the scene's points inside a pasted box removed)."""
+    out = dict(augment or {})
+    out.pop("gt_sampling", None)
+    if copy_paste > 0:
+        out["gt_sampling"] = {name: int(copy_paste) for name in class_names}
+    return out
 
 
 def keeps_last(config: FinetuneConfig, val_frames: int) -> bool:
@@ -297,6 +259,27 @@ def validation_score(model: Detector, frames: Sequence[LabelledFrame], metric: s
     return float(np.mean(values)) if values else 0.0
 
 
+def ema_decay_at(decay: float, step: int) -> float:
+    """The EMA's decay after optimiser step ``step`` (1-based): ``decay``, warmed up as
+    ``(1 + step) / (10 + step)`` so that early averages do not stay anchored at the start
+    weights (the first update keeps 2/11 of the start weights)."""
+    return min(decay, (1 + step) / (10 + step))
+
+
+def update_ema(average: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    """``average <- decay * average + (1 - decay) * model`` for every floating-point tensor of
+    the state dict (parameters and batch-norm statistics); integer buffers (batch-norm's step
+    counter) are copied."""
+    with torch.no_grad():
+        for avg, cur in zip(
+            average.state_dict().values(), model.state_dict().values(), strict=True
+        ):
+            if avg.dtype.is_floating_point:
+                avg.mul_(decay).add_(cur.detach(), alpha=1 - decay)
+            else:
+                avg.copy_(cur)
+
+
 class _FinetuneTrainer(Trainer):
     """The Trainer plus an optional weight EMA and periodic validation that keeps the best."""
 
@@ -315,16 +298,7 @@ class _FinetuneTrainer(Trainer):
     def train_step(self, batch: dict) -> dict[str, float]:
         logs = super().train_step(batch)
         if self.ema is not None:
-            # Warm-up: early averages must not stay anchored to the freshly reset head.
-            decay = min(self.ema_decay, (1 + self.step) / (10 + self.step))
-            with torch.no_grad():
-                for avg, cur in zip(
-                    self.ema.state_dict().values(), self.model.state_dict().values(), strict=True
-                ):
-                    if avg.dtype.is_floating_point:
-                        avg.mul_(decay).add_(cur.detach(), alpha=1 - decay)
-                    else:
-                        avg.copy_(cur)
+            update_ema(self.ema, self.model, ema_decay_at(self.ema_decay, self.step))
         if time.perf_counter() >= self.deadline:
             raise _Stop("time_budget")
         return logs
@@ -354,6 +328,10 @@ def finetune(
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     pretrained, meta = load_checkpoint(init) if not isinstance(init, tuple) else init
+    device = choose_device(config.device)  # teacher and student run there
+    log(f"device {device.summary()}")
+    if pretrained.device != device.torch_device:  # a copy: a caller's model stays where it is
+        pretrained = copy.deepcopy(pretrained).to(device.device)
     # The pre-trained backbone, before the student moves (vanilla never asks it).
     teacher = frozen_teacher(pretrained) if config.method == "dadt" else None
     model, fresh_classes = student_model(pretrained, config)
@@ -383,8 +361,7 @@ def finetune(
 
     source_train = meta.config.get("train", {})
     augment = source_train.get("augment") if config.augment is None else config.augment
-    augment = dict(augment or {})
-    augment.pop("gt_sampling", None)  # ~100 frames give too few objects to sample from
+    augment = copy_paste_augment(augment, config.copy_paste, model.class_names)
     fov = source_train.get("fov_deg") if config.fov_deg == -1.0 else config.fov_deg
     dataset = DetectionDataset(
         masked,
@@ -424,6 +401,7 @@ def finetune(
         progress=progress,
         ema_decay=config.ema_decay,
         time_budget_s=config.time_budget_s,
+        device=device.device,
     )
 
     # The starting point, scored as the checkpoints will be: a finetune that never beats it

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import json
 import math
 import subprocess
@@ -91,3 +92,31 @@ def test_a_benchmark_runs_as_a_module_without_path_edits(tmp_path):
         "cpu",
     }
     assert result["evaluate_kitti"]["n"] == 1
+
+
+def test_every_benchmark_uses_the_harness_and_leaves_sys_path_alone():
+    """A benchmark added beside the others (contention.py came later) keeps to the same shape."""
+    for path in sorted((REPO_DIR / "benchmarks").glob("*.py")):
+        if path.name in ("__init__.py", "harness.py"):
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        imported = {
+            alias.name
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and node.module == "benchmarks"
+            for alias in node.names
+        } | {
+            node.module
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and node.module
+        }
+        assert imported & {"harness", "benchmarks.harness"}, f"{path.name}: no harness import"
+        edits = [
+            node
+            for node in ast.walk(tree)
+            if isinstance(node, ast.Attribute)
+            and node.attr == "path"
+            and isinstance(node.value, ast.Name)
+            and node.value.id == "sys"
+        ]
+        assert not edits, f"{path.name}: touches sys.path"

@@ -135,6 +135,11 @@ def test_the_cli_has_one_argument_per_option_with_its_default_and_choices():
         ("--threads", "0", True),
         ("--head", "old", False),
         ("--precision", "bf16", True),
+        ("--copy-paste", "-1", False),
+        ("--copy-paste", "101", False),
+        ("--copy-paste", "6", True),
+        ("--ema", "1", False),
+        ("--ema", "0.99", True),
     ],
 )
 def test_the_cli_checks_each_range_as_the_schema_does(flag, value, accepted, capsys):
