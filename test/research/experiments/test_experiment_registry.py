@@ -12,7 +12,9 @@ from research.experiments.runner import NAMES, ORDER, run_experiments
 
 def test_order_comes_from_the_registered_positions():
     # The order every earlier report used; the registry now decides it.
+    # real_test (the real protocol, issue 20) leads: the headline number.
     expected = (
+        "real_test",
         "table1",
         "table1_keep",
         "keep_lr",
@@ -31,6 +33,7 @@ def test_order_comes_from_the_registered_positions():
     assert experiments()["real"].skip_without_data
     assert experiments()["figures"].after_cells is not None
     assert [n for n, e in experiments().items() if e.after_cells or e.skip_without_data] == [
+        "real_test",
         "real",
         "real_folds",
         "figures",
@@ -79,7 +82,7 @@ def test_a_new_experiment_is_one_registration_with_its_hooks(scratch_registry, t
         )
     )
     register(Experiment("needs_data", 12, missing, _section("needs_data"), skip_without_data=True))
-    assert list(experiments())[:4] == ["table1", "extra", "needs_data", "table1_keep"]
+    assert list(experiments())[:5] == ["real_test", "table1", "extra", "needs_data", "table1_keep"]
     protocol = quick_protocol()
     report, _ = run_experiments(
         ["needs_data", "extra"], tmp_path, protocol, progress=False, log=lambda _: None

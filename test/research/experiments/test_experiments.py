@@ -744,7 +744,7 @@ def test_frame_counts_run_a_subset_and_leave_the_rest_pending():
         keep_checkpoints=False,
         no_progress=False,
     )
-    from dadt_ros.commands.experiment import _rebuild_command
+    from research.experiments.command import _rebuild_command
 
     assert _rebuild_command(args).endswith("--steps 48 --seeds 0 --frame-counts 32")
 
