@@ -39,9 +39,27 @@ def test_package_xml_does_not_pull_the_research_dependencies():
     assert "umap" not in text
 
 
-def _pinned(path: Path) -> set[str]:
+def _pins(path: Path) -> dict[str, str]:
+    """Distribution (lower case) -> the version ``path`` pins it to."""
     lines = path.read_text(encoding="utf-8").splitlines()
-    return {line.split("==")[0].strip().lower() for line in lines if "==" in line}
+    pairs = (line.split("==", 1) for line in lines if "==" in line and not line.startswith("#"))
+    return {name.strip().lower(): version.strip() for name, version in pairs}
+
+
+def _pinned(path: Path) -> set[str]:
+    return set(_pins(path))
+
+
+def test_research_requirements_pin_what_the_package_pins_alike():
+    """matplotlib is both the package's (dadt render) and the figures': one version."""
+    package, research = (
+        _pins(REPO_DIR / "requirements.txt"),
+        _pins(REPO_DIR / "research/requirements.txt"),
+    )
+    assert "umap-learn" in research and "umap-learn" not in package
+    assert {name: research[name] for name in research.keys() & package.keys()} == {
+        name: package[name] for name in research.keys() & package.keys()
+    }
 
 
 def test_every_third_party_import_of_research_is_pinned():
