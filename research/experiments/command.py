@@ -23,7 +23,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "experiment",
         help="reproduce the paper's experiments (vanilla vs DADT) into a report with plots",
         description=(
-            "Run one experiment of the DADT paper (table1: AP vs frames on simulated KITTI/Waymo "
+            "Run one experiment of the DADT paper (real_test: the real protocol, every KITTI 0005 "
+            "train frame, scored on its test split; table1: AP vs frames on simulated KITTI/Waymo "
             "targets; real: real KITTI 0005; ablation; lambdas: smaller regulariser weights; "
             "height: the teacher moved to the source sensor's mounting height; continual; semi; "
             "figures; table1_keep and real_folds: the defaults (head kept) on the simulated "
