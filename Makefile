@@ -21,15 +21,16 @@ demo: setup
 	@bash scripts/demo.sh
 
 lint: setup
-	$(VENV)/bin/ruff check dadt_ros test benchmarks
+	$(VENV)/bin/ruff check dadt_ros research test benchmarks
 	$(VENV)/bin/mypy --config-file mypy.ini
-	$(VENV)/bin/ruff format --check dadt_ros test benchmarks
+	$(VENV)/bin/ruff format --check dadt_ros research test benchmarks
 
 test: lint
 	$(VENV)/bin/pytest $(PYTEST_ARGS)
 
 bench: setup
-	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	@for b in $$(ls benchmarks/*.py | grep -v -e __init__ -e harness); do \
+		echo "== $$b"; $(PY) -m benchmarks.$$(basename $$b .py) || exit 1; done
 
 clean:
 	rm -rf build install log .cache .pytest_cache .ruff_cache .mypy_cache

@@ -47,8 +47,8 @@
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-onnxruntime-pip</exec_depend>
   <!-- Not rosdep keys: install with `pip install -r requirements.txt` (pinned there).
-       pip-requirements: torch spconv umap-learn onnx
-       rosdistro defines no key for spconv, umap-learn or onnx; its python3-torch is Ubuntu's
+       pip-requirements: torch spconv onnx
+       rosdistro defines no key for spconv or onnx; its python3-torch is Ubuntu's
        torch, not the version spconv's wheels are built against, and python3-pytorch-pip is an
        end-of-life alias that installs an unpinned torch. -->
 

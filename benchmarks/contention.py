@@ -1,7 +1,7 @@
 """Inference latency when other work shares the cores: quiet, beside busy loops, beside a
 finetune, for each way of choosing the thread count.
 
-    .venv/bin/python benchmarks/contention.py [--seconds 20] [--modes auto,2,1]
+    .venv/bin/python -m benchmarks.contention [--seconds 20] [--modes auto,2,1]
         [--loads quiet,busy,finetune] [--frame FILE.bin] [--backend auto] [--json OUT.json]
 
 Each cell starts a fresh process that loads the shipped model for serving (``dadt eval``'s
@@ -22,12 +22,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from benchmarks import harness
 
 REPO = Path(__file__).resolve().parents[1]
 PYTHON = sys.executable
@@ -62,17 +63,18 @@ def worker(mode: str, seconds: float, frame: str, backend: str) -> dict[str, obj
     used: dict[int, int] = {}  # threads -> frames run with that many
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        start = time.perf_counter()
-        detector.predict([points])
-        times.append((time.perf_counter() - start) * 1000.0)
+        with harness.Stopwatch() as watch:
+            detector.predict([points])
+        times.append(watch.seconds)
         used[torch.get_num_threads()] = used.get(torch.get_num_threads(), 0) + 1
     governor = current_governor()
+    summary = harness.summary_ms(times)
     return {
         "mode": mode,
         "frames": len(times),
-        "p50_ms": statistics.median(times),
-        "p95_ms": statistics.quantiles(times, n=20)[-1] if len(times) > 1 else times[0],
-        "min_ms": min(times),
+        "p50_ms": summary["p50"],
+        "p95_ms": summary["p95"],
+        "min_ms": summary["min"],
         "engine": plan.summary(),
         "governor": governor.decision.reason if governor else None,
         "frames_by_threads": {str(k): v for k, v in sorted(used.items())},
@@ -134,9 +136,11 @@ def simulated_frame(workdir: Path) -> str:
 def run_cell(mode: str, load: str, seconds: float, frame: str, workdir: Path, backend: str) -> dict:
     processes = start_load(load, workdir)
     try:
-        command = [PYTHON, __file__, "--worker", mode, "--seconds", str(seconds), "--frame", frame]
-        command += ["--backend", backend]
-        out = subprocess.run(command, env=_env(), capture_output=True, text=True, check=True)
+        command = [PYTHON, "-m", "benchmarks.contention", "--worker", mode]
+        command += ["--seconds", str(seconds), "--frame", frame, "--backend", backend]
+        out = subprocess.run(
+            command, cwd=REPO, env=_env(), capture_output=True, text=True, check=True
+        )
         cell = json.loads(out.stdout.strip().splitlines()[-1])
     finally:
         for process in processes:
@@ -148,22 +152,18 @@ def run_cell(mode: str, load: str, seconds: float, frame: str, workdir: Path, ba
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = harness.parser(__doc__)
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--modes", default="auto,2,1")
     parser.add_argument("--loads", default="quiet,busy,finetune")
     parser.add_argument("--frame", default=None)
     parser.add_argument("--backend", default="auto", help="dense engine (as dadt eval --backend)")
-    parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         print(json.dumps(worker(args.worker, args.seconds, args.frame, args.backend)))
         return 0
-    from dadt_ros.compute.cpu import probe_cpu
-
-    cpu = probe_cpu()
-    print(f"cpu: {cpu.model_name}, {cpu.cores} cores, torch capability {cpu.capability}")
+    print(harness.cpu_line())
     cells = []
     with tempfile.TemporaryDirectory() as tmp:
         real = args.frame or default_frame()
@@ -188,8 +188,7 @@ def main() -> int:
     for cell in cells:
         if cell["load"] != "quiet" and cell["vs_quiet"] is not None:
             print(f"  {cell['load']:9s} threads {cell['mode']:5s} {cell['vs_quiet']:5.1f}x")
-    if args.json:
-        args.json.write_text(json.dumps({"cpu": cpu.as_dict(), "cells": cells}, indent=2))
+    harness.write_json(args.json, {"cells": cells})
     return 0
 
 

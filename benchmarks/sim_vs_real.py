@@ -1,6 +1,6 @@
 """Simulated HDL-64E frames vs the real KITTI drive 0005 frames: numbers and pictures.
 
-    .venv/bin/python benchmarks/sim_vs_real.py [--sim-frames 40] [--real-every 2] [--no-images]
+    .venv/bin/python -m benchmarks.sim_vs_real [--sim-frames 40] [--real-every 2] [--no-images]
 
 Prints points per frame, points per beam, fraction of ground returns, range and intensity
 quantiles and points per box vs distance for both, and writes docs/images/sim_*.png. The real
@@ -10,13 +10,14 @@ as the test fixture does.
 
 from __future__ import annotations
 
-import argparse
+import itertools
 import sys
 import tarfile
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks import harness
 from dadt_ros.paths import REPO_DIR, cache_dir, shared_data_dir
 from dadt_ros.sim import PROFILES, simulate
 
@@ -83,7 +84,7 @@ def per_box(frames: list, classes: tuple[str, ...]):
         pts.append(num[keep])
     dist, pts = np.concatenate(dist), np.concatenate(pts)
     rows = []
-    for lo, hi in zip(DISTANCE_BINS[:-1], DISTANCE_BINS[1:], strict=True):
+    for lo, hi in itertools.pairwise(DISTANCE_BINS):
         sel = (dist >= lo) & (dist < hi) & (pts > 0)
         rows.append(
             (lo, hi, int(sel.sum()), float(np.median(pts[sel])) if sel.any() else float("nan"))
@@ -144,7 +145,7 @@ def bev(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = harness.parser(__doc__, json_option=False)
     parser.add_argument("--sim-frames", type=int, default=40, help="two frames per scene")
     parser.add_argument("--real-every", type=int, default=2, help="use every n-th real frame")
     parser.add_argument("--seed", type=int, default=0)
@@ -245,4 +246,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -29,7 +29,7 @@ PYTHON_KEYS = {
 }
 #: top-level import -> its PyPI distribution, for packages without a usable rosdep key: pinned in
 #: requirements.txt and named in package.xml's "pip-requirements:" note
-PIP_REQUIREMENTS = {"torch": "torch", "spconv": "spconv", "umap": "umap-learn", "onnx": "onnx"}
+PIP_REQUIREMENTS = {"torch": "torch", "spconv": "spconv", "onnx": "onnx"}
 # ROS packages imported only where a ROS install has them (no wheels here): import name ->
 # the package that provides the module.
 ROS_WITHOUT_INDEX = {"launch": "launch", "launch_ros": "launch_ros", "tf2_ros": "tf2_ros_py"}

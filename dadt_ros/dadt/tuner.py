@@ -41,6 +41,7 @@ from dadt_ros.dadt.options import (  # noqa: F401  (the enums are re-exported fo
     TINY_VALIDATION_FRAMES,
     FinetuneOptions,
 )
+from dadt_ros.dadt.student import student_model
 from dadt_ros.dadt.teacher import frozen_teacher
 from dadt_ros.data.frame import LabelledFrame
 from dadt_ros.data.kitti import DEFAULT_IMAGE_SIZE, fov_mask, is_real_kitti
@@ -62,6 +63,7 @@ class FinetuneConfig(FinetuneOptions):
 
     @property
     def weights(self) -> DadtWeights:
+        """The DADT loss weights this method trains with (all off for vanilla)."""
         dadt = self.method == "dadt"
         return DadtWeights(
             lambda_c=self.lambda_c,
@@ -73,6 +75,8 @@ class FinetuneConfig(FinetuneOptions):
 
 @dataclass
 class FinetuneResult:
+    """What a finetune run produced: the checkpoint, the chosen step and its scores."""
+
     checkpoint: Path
     best_step: int
     val_score: float
@@ -94,6 +98,7 @@ class FinetuneResult:
     start_is_init: bool = False
 
     def to_json(self) -> dict[str, Any]:
+        """The result as JSON-ready values (paths as strings)."""
         out = asdict(self)
         out["checkpoint"] = str(self.checkpoint)
         return out
@@ -124,7 +129,7 @@ def source_elevations(config: FinetuneConfig, checkpoint_sensor: str) -> tuple[f
     ``source_beams`` evenly (``even``, or ``auto`` for a sensor without a profile)."""
     if config.plbg_select == "even":
         return None
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     sensor = config.source_sensor or checkpoint_sensor
     if sensor not in PROFILES and config.plbg_select == "auto":
@@ -146,7 +151,7 @@ def teacher_z_shift(
         return 0.0
     from dadt_ros.beams import BeamError
     from dadt_ros.beams.mounting import estimate_mount_height
-    from dadt_ros.sim.profiles import PROFILES
+    from dadt_ros.sensors import PROFILES
 
     sensor = config.source_sensor or checkpoint_sensor
     auto = config.teacher_height == "auto"
@@ -214,61 +219,6 @@ def uses_camera_view(config: FinetuneConfig, frames: Sequence[LabelledFrame]) ->
     return bool(frames) and all(is_real_kitti(frame) for frame in frames)
 
 
-def per_class_keys(head: torch.nn.Module) -> set[str]:
-    """The state-dict keys of ``head`` with one row per class: the heatmap branch's output
-    layer (the center head's ``branches.heatmap`` Sequential ends in the per-class conv)."""
-    keys = [key for key in head.state_dict() if key.startswith("branches.heatmap.")]
-    if not keys:
-        return set()
-    last = max(int(key.split(".")[2]) for key in keys)
-    return {key for key in keys if key.split(".")[2] == str(last)}
-
-
-def carry_head(student: Detector, pretrained: Detector) -> list[str]:
-    """Copy ``pretrained``'s head into ``student``'s where it fits: every class-independent
-    tensor, and the per-class rows of the classes both know (by name). Returns the student's
-    classes that keep their fresh initialisation."""
-    old_names, new_names = pretrained.class_names, student.class_names
-    old_state = pretrained.dense_head.state_dict()
-    new_state = student.dense_head.state_dict()
-    rows = per_class_keys(student.dense_head)
-    pairs = [(new_names.index(n), old_names.index(n)) for n in new_names if n in old_names]
-    with torch.no_grad():
-        for key, value in new_state.items():
-            old = old_state.get(key)
-            if old is None:
-                continue
-            if key in rows:
-                for new_row, old_row in pairs:
-                    value[new_row].copy_(old[old_row])
-            elif old.shape == value.shape:
-                value.copy_(old)
-            else:
-                raise ValueError(
-                    f"head tensor {key} is {tuple(old.shape)} in the checkpoint but "
-                    f"{tuple(value.shape)} in the student: head 'keep' cannot carry it"
-                )
-    return [name for name in new_names if name not in old_names]
-
-
-def student_model(model: Detector, config: FinetuneConfig) -> tuple[Detector, list[str]]:
-    """The student: a copy of ``model``'s backbone, with ``config.classes`` (default: the
-    checkpoint's) and the head ``config.head`` says. Returns it and its classes whose head rows
-    start fresh (all with ``new``)."""
-    classes = config.class_names() or model.class_names
-    if classes == model.class_names:
-        student = copy.deepcopy(model)
-        if config.head == "keep":
-            return student, []
-    else:
-        student = Detector({**model.config, "class_names": list(classes)}).to(model.device)
-        student.backbone.load_state_dict(model.backbone.state_dict())
-    student.reset_head(config.seed)  # seeded, so rows that start fresh are reproducible
-    if config.head == "new":
-        return student, list(classes)
-    return student, carry_head(student, model)
-
-
 def copy_paste_augment(
     augment: dict[str, Any] | None, copy_paste: int, class_names: Sequence[str]
 ) -> dict[str, Any]:
@@ -316,7 +266,7 @@ def validation_score(model: Detector, frames: Sequence[LabelledFrame], metric: s
 def ema_decay_at(decay: float, step: int) -> float:
     """The EMA's decay after optimiser step ``step`` (1-based): ``decay``, warmed up as
     ``(1 + step) / (10 + step)`` so that early averages do not stay anchored at the start
-    weights (the first update takes 2/11 of the new weights)."""
+    weights (the first update keeps 2/11 of the start weights)."""
     return min(decay, (1 + step) / (10 + step))
 
 

@@ -8,13 +8,12 @@ import pytest
 import torch
 
 from dadt_ros.dadt import tuner
+from dadt_ros.dadt.student import per_class_keys, student_model
 from dadt_ros.dadt.tuner import (
     FinetuneConfig,
     finetune,
     in_camera_view,
     keeps_last,
-    per_class_keys,
-    student_model,
     uses_camera_view,
 )
 from dadt_ros.data.kitti import KittiDataset, is_real_kitti
