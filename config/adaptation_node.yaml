@@ -33,8 +33,9 @@
     checkpoint: ""
     # Finetuning options: dadt_ros/dadt/options.py documents each one, its range and default
     # (test/dadt/test_options.py checks these values against it).
-    # dadt (teacher distillation, PLBG to source_beams) or vanilla finetuning.
-    method: dadt
+    # vanilla finetuning (the default while it measures better on real frames) or dadt
+    # (teacher distillation, PLBG to source_beams).
+    method: vanilla
     # keep: start from the pre-trained head (classes it knows); new: a fresh head (the paper).
     head: keep
     source_beams: 40

@@ -163,8 +163,12 @@ OPTIONS: tuple[Option, ...] = (
     Option(
         "method",
         str,
-        "dadt",
-        "finetuning method: dadt (teacher distillation) or vanilla",
+        # vanilla until DADT measures ahead on real frames: on the 22 held-out frames of the
+        # real KITTI drive, 3 seeds, vanilla scored Car 54.9 +- 10.0 and DADT 51.6 +- 4.8, and
+        # 19.4 against 14.8 on 27 frames of other drives (issue 20, docs/results/README.md)
+        "vanilla",
+        "finetuning method: vanilla (plain finetuning, the default while it measures better on "
+        "real frames) or dadt (teacher distillation)",
         choices=METHODS,
         cli="--method",
         node=True,

@@ -146,7 +146,8 @@ def test_adaptation_cycle_publishes_an_update_that_the_detector_swaps_in(
         collecting(topics) as collector,
         ros_process(inference_argv(checkpoint), ready="ready: serving", ready_timeout=60),
         ros_process(
-            adaptation_argv(checkpoint, buffer_dir, "train_every_n:=6"),
+            # DADT's path through the node (teacher, PLBG), not the default vanilla one
+            adaptation_argv(checkpoint, buffer_dir, "train_every_n:=6", "method:=dadt"),
             ready="ready:",
             ready_timeout=60,
         ) as adaptation,
