@@ -119,7 +119,7 @@ def apply_compute_options(options: ComputeOptions, default_threads: int) -> str:
     set_precision_override(options.precision)
     threads = apply_threads(resolve_threads(options.threads, default_threads))
     follow = threads_follow_load(options.threads)
-    govern_threads(threads if follow and not device.cuda else None)
+    govern_threads(threads if follow and not device.cuda else None, fixed=threads)
     features = None if device.cuda else probe_cpu()
     choice = choose_precision("auto", device.device, features)
     what = "requested" if options.precision != "auto" else "chosen"

@@ -152,14 +152,34 @@ class ThreadGovernor:
 
 
 _governor: ThreadGovernor | None = None
+_fixed_threads: int | None = None  # the count set without a governor (for diagnostics)
 
 
-def govern_threads(ceiling: int | None) -> ThreadGovernor | None:
-    """Follow the load with up to ``ceiling`` threads in this process (None: a fixed count, no
-    governor). Returns the governor now in charge."""
-    global _governor
+def govern_threads(ceiling: int | None, fixed: int | None = None) -> ThreadGovernor | None:
+    """Follow the load with up to ``ceiling`` threads in this process (None: the count ``fixed``
+    stays, no governor). Returns the governor now in charge."""
+    global _governor, _fixed_threads
     _governor = None if ceiling is None else ThreadGovernor(ceiling)
+    _fixed_threads = None if ceiling is not None else fixed
     return _governor
+
+
+def threads_status() -> dict[str, str]:
+    """``threads`` (the count the next frame or step runs with) and ``threads_reason``, for
+    diagnostics and ``dadt doctor``; empty strings before compute options were applied."""
+    governor = _governor
+    if governor is not None:
+        decision = governor.decision
+        return {
+            "threads": str(decision.threads),
+            "threads_reason": f"following the load: {decision.reason}",
+        }
+    if _fixed_threads is None:
+        return {"threads": "", "threads_reason": ""}
+    return {
+        "threads": str(_fixed_threads),
+        "threads_reason": "fixed (threads, --threads or OMP_NUM_THREADS)",
+    }
 
 
 def current_governor() -> ThreadGovernor | None:

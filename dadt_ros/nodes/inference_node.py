@@ -43,7 +43,7 @@ from dadt_ros.beams.mounting import HeightShiftedModel
 from dadt_ros.compute.device import DeviceChoice
 from dadt_ros.compute.options import BACKENDS, HELP
 from dadt_ros.compute.precision import PRECISIONS
-from dadt_ros.compute.threads import INFERENCE_CORES_MAX, inference_threads
+from dadt_ros.compute.threads import INFERENCE_CORES_MAX, inference_threads, threads_status
 from dadt_ros.data.frame import Detections
 from dadt_ros.models.checkpoint import CheckpointError
 from dadt_ros.models.serving import serving_summary
@@ -435,6 +435,7 @@ class InferenceNode(ManagedNode):
                 "tf_newest_fallbacks": str(sum(tf_fallbacks.values())),
                 "compute": serving_summary(holder.current()[0]),
                 **device_values(self.device),
+                **threads_status(),
             }
         values.update({f"rejected/{reason}": str(n) for reason, n in rejected.items()})
         values["dropped"] = str(sum(dropped.values()))

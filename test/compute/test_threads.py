@@ -130,3 +130,20 @@ def test_tick_threads_without_a_governor_is_a_no_op():
     finally:
         threads._governor = before
         torch.set_num_threads(1)
+
+
+def test_threads_status_says_whether_the_count_follows_the_load():
+    before = threads.current_governor()
+    try:
+        threads.govern_threads(None, fixed=3)
+        assert threads.threads_status() == {
+            "threads": "3",
+            "threads_reason": "fixed (threads, --threads or OMP_NUM_THREADS)",
+        }
+        threads.govern_threads(2)
+        status = threads.threads_status()
+        assert status["threads"] == "2"
+        assert status["threads_reason"].startswith("following the load: 2 threads")
+    finally:
+        threads._governor = before
+        threads._fixed_threads = None
