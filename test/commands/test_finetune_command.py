@@ -36,7 +36,7 @@ def test_finetune_writes_a_loadable_checkpoint_and_reports_the_teacher_shift(
     _model, meta = load_checkpoint(out)
     assert meta.extra["method"] == "vanilla"
     # the teacher moved from the given 2.0 m to the VLP-16 source's 1.8 m, or from the estimate
-    align = ["--teacher-height", "align", "--source-sensor", "vlp16"]
+    align = ["--method", "dadt", "--teacher-height", "align", "--source-sensor", "vlp16"]
     assert _finetune(hdl32_root, tiny, out, *align, "--target-mount-height", "2.0") == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])[
         "teacher_z_shift"
@@ -52,7 +52,15 @@ def test_teacher_height_without_a_known_source_sensor_is_one_clear_error(
     # the tiny model's sensor has no profile: PLBG falls back to even beams, the height cannot
     assert (
         _finetune(
-            hdl32_root, tiny, tmp_path / "t.pt", "--teacher-height", "align", "--source-beams", "16"
+            hdl32_root,
+            tiny,
+            tmp_path / "t.pt",
+            "--method",
+            "dadt",
+            "--teacher-height",
+            "align",
+            "--source-beams",
+            "16",
         )
         == 1
     )
