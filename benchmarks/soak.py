@@ -42,9 +42,15 @@ WARM_UP_MIN = 5  # memory growth is measured from here (the issue's target)
 
 
 def soak_bag(kitti_frames: int) -> tuple[Path, str]:
-    """The KITTI 0005 bag (made once in the cache), else the bringup sample bag."""
-    kitti = cache_dir() / "kitti_0005"
-    if (kitti / "training" / "velodyne").is_dir():
+    """The KITTI 0005 bag (made once in the cache from the shared data), else the bringup
+    sample bag."""
+    from dadt_ros.data.shared_data import SharedDataMissing, kitti_0005_root
+
+    try:
+        kitti: Path | None = kitti_0005_root()  # extracted into the cache once
+    except SharedDataMissing:
+        kitti = None
+    if kitti is not None:
         path = cache_dir() / "bags" / f"kitti_0005_{kitti_frames}.mcap"
         if not path.exists():
             from dadt_ros.data.bags import write_bag
