@@ -10,6 +10,7 @@ uses them; a number: fixed) and times ``Detector.predict`` on one real KITTI fra
 ``--seconds``. The loads run beside it:
 
 - ``busy``: one plain busy loop per core (what a vehicle computer's other software can do);
+- ``niced``: the same loops at nice 10, the adaptation worker's priority;
 - ``finetune``: a real ``dadt finetune`` (vanilla, threads auto) on a few simulated frames.
 
 Prints p50/p95/min per cell and the ratio of each loaded p50 to the quiet p50 of the same mode
@@ -92,10 +93,11 @@ def start_load(load: str, workdir: Path) -> list[subprocess.Popen[bytes]]:
     """The processes of ``load`` (none for quiet), already running when this returns."""
     if load == "quiet":
         return []
-    if load == "busy":
+    if load in ("busy", "niced"):
         from dadt_ros.compute.cpu import usable_cores
 
-        loop = "while True: pass"
+        # niced: at the adaptation worker's priority (compute.threads.WORKER_NICE)
+        loop = "while True: pass" if load == "busy" else "import os; os.nice(10)\nwhile True: pass"
         return [subprocess.Popen([PYTHON, "-c", loop]) for _ in range(usable_cores())]
     if load == "finetune":
         simulated_frame(workdir)

@@ -27,6 +27,8 @@ def test_busy_seconds_sum_the_busy_columns_of_the_chosen_cpus(monkeypatch):
     assert load.read_busy_seconds({0, 1}, STAT) == pytest.approx(1.40 + 4.80)
     assert load.read_busy_seconds({7}, STAT) == 0.0  # not in the file: nothing counted
     assert load.read_busy_seconds({0}, "") == 0.0
+    # without the time of niced processes (cpu0's nice column holds 10 ticks)
+    assert load.read_busy_seconds({0}, STAT, niced=False) == pytest.approx(1.30)
 
 
 class _Fake:
@@ -45,7 +47,9 @@ class _Fake:
 def test_sample_is_others_cores_over_the_window(monkeypatch):
     monkeypatch.setattr(load, "_clock_ticks", lambda: 100)
     fake = _Fake()
-    probe = load.OtherLoad(fake.stat, lambda: fake.own, lambda: fake.now, cpus={0, 1})
+    probe = load.OtherLoad(
+        fake.stat, lambda: fake.own, lambda: fake.now, cpus={0, 1}, count_niced=True
+    )
     assert probe.cores == 2
     assert probe.sample() is None  # opens the window
     fake.now, fake.ticks, fake.own = 1.0, [100, 50], 0.5  # 1.5 s busy, 0.5 s of it ours
@@ -56,6 +60,26 @@ def test_sample_is_others_cores_over_the_window(monkeypatch):
     assert probe.sample() == 0.0
     fake.now = 3.0  # no wall time passed: no rate
     assert probe.sample() is None
+
+
+def test_lower_priority_work_is_left_out_unless_we_are_niced_too(monkeypatch):
+    monkeypatch.setattr(load, "_clock_ticks", lambda: 100)
+    ticks = {"user": 0, "nice": 0}
+
+    def stat() -> str:
+        return f"cpu0 {ticks['user']} {ticks['nice']} 0 0 0 0 0 0\n"
+
+    now = [0.0]
+    ours = load.OtherLoad(stat, lambda: 0.0, lambda: now[0], cpus={0}, count_niced=False)
+    peers = load.OtherLoad(stat, lambda: 0.0, lambda: now[0], cpus={0}, count_niced=True)
+    ours.sample(), peers.sample()
+    now[0], ticks["nice"] = 1.0, 90  # a niced worker filled 0.9 of the core
+    assert ours.sample() == 0.0  # it yields to us: the core counts as free
+    assert peers.sample() == pytest.approx(0.9)  # for a niced process it is a peer
+    monkeypatch.setattr(load.os, "getpriority", lambda *_: 10)
+    assert load.OtherLoad(stat, cpus={0}).count_niced
+    monkeypatch.setattr(load.os, "getpriority", lambda *_: 0)
+    assert not load.OtherLoad(stat, cpus={0}).count_niced
 
 
 def test_an_unreadable_stat_gives_no_sample():
@@ -72,7 +96,7 @@ def test_a_busy_child_on_our_cores_is_seen():
     # Other work on the machine can only add to what the probe sees, so the child's own CPU
     # time (from the kernel's accounting of it) is a lower bound that holds on a busy machine.
     # That our own work is left out is checked above with a stat file the test controls.
-    probe = load.OtherLoad()
+    probe = load.OtherLoad(count_niced=True)  # the child may inherit a nice value: count it
     child = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
         time.sleep(0.5)
