@@ -34,7 +34,7 @@ from research.experiments.studies.table1 import plan as plan_table1
 from research.experiments.targets import real_split
 
 
-def small_protocol(real_root: Path) -> Protocol:
+def small_protocol(real_root: Path, real_test_root: Path) -> Protocol:
     """Quick mode shrunk to one optimiser step per cell: 16-beam clouds, 2-frame pools and
     samples (one frame trains, one validates), 2 evaluation frames."""
     quick = quick_protocol(steps=1, batch_size=1)
@@ -64,11 +64,12 @@ def small_protocol(real_root: Path) -> Protocol:
         context_frames_scored=1,
         real_eval_frames=2,
         real_root=str(real_root),
+        real_test_root=str(real_test_root),  # never the shared test split, present or not
     )
 
 
 @pytest.fixture(scope="module")
-def quick_run(tmp_path_factory):
+def quick_run(tmp_path_factory, as_test_split):
     """One quick ``dadt experiment all`` on a tiny random model; a simulated KITTI-layout drive
     of 22 frames (two blocks of 11) stands in for real KITTI 0005."""
     base = tmp_path_factory.mktemp("experiments")
@@ -76,7 +77,10 @@ def quick_run(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("DADT_CACHE", str(cache))
         drive = ensure_simulated(SimRecipe("vlp16", 22, 5, 0.0, 11), progress=False)
-        protocol = small_protocol(drive)
+        test_split = as_test_split(
+            ensure_simulated(SimRecipe("vlp16", 3, 9, 0.0, 3), progress=False), 100
+        )
+        protocol = small_protocol(drive, test_split)
         mp.setattr(protocols, "quick_protocol", lambda **_: protocol)
         torch.manual_seed(0)
         config = {"model": tiny_model_config(), "train": {"augment": {"flip_y": True}}}

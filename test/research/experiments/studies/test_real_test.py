@@ -21,24 +21,8 @@ from research.experiments.studies import real_test
 from research.experiments.targets import load_target
 
 
-def as_test_split(root: Path, first_id: int) -> Path:
-    """``root``'s frames renumbered from ``first_id`` and listed in ``ImageSets/test.txt``,
-    as the shared test archive holds frames 132-153 beside the train archive's 0-131."""
-    training = root / "training"
-    ids = sorted(p.stem for p in (training / "velodyne").glob("*.bin"))
-    for folder in training.iterdir():
-        for path in sorted(folder.iterdir()):
-            new = f"{first_id + ids.index(path.stem):06d}{path.suffix}"
-            path.rename(folder / new)
-    (root / "ImageSets").mkdir(exist_ok=True)
-    (root / "ImageSets" / "test.txt").write_text(
-        "\n".join(f"{first_id + i:06d}" for i in range(len(ids))) + "\n"
-    )
-    return root
-
-
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
+def run(tmp_path_factory, as_test_split):
     base = tmp_path_factory.mktemp("real_test")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("DADT_CACHE", str(base / "cache"))
