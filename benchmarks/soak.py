@@ -39,6 +39,7 @@ from benchmarks import harness
 from dadt_ros.paths import cache_dir, config_dir
 
 WARM_UP_MIN = 5  # memory growth is measured from here (the issue's target)
+SETTLE_S = 10.0  # at the end, how long an accepted run may take to show as swapped in
 
 
 def soak_bag(kitti_frames: int) -> tuple[Path, str]:
@@ -305,6 +306,22 @@ class Soak:
             result.minutes.append(current)
             print(current.format(), flush=True)
             previous = current
+        self._settle(monitor, result)
+
+    def _settle(self, monitor: Any, result: SoakResult) -> None:
+        """Let a run accepted in the last seconds reach the detector before the verdict: the
+        update is swapped in at the next frame and shows in the next diagnostics message."""
+        if not result.minutes:
+            return
+        last = result.minutes[-1]
+        deadline = time.monotonic() + SETTLE_S
+        while True:
+            accepted = int(dict(monitor.status).get("runs", {}).get("accepted", 0))
+            swaps = _count(monitor.values("dadt_inference"), "updates_accepted")
+            if swaps >= accepted or time.monotonic() >= deadline:
+                break
+            time.sleep(0.2)
+        last.runs_accepted, last.swaps = accepted, swaps
 
     def _judge(self, result: SoakResult) -> None:
         minutes = result.minutes
