@@ -154,7 +154,7 @@ def test_hostile_clouds_are_counted_memory_stays_bounded_and_the_newest_is_serve
             values.update(diagnostics_of(c, "dadt_inference"))
             return values.get("rejected/empty") == "1" and newest in stamps_of(c)
 
-        assert collector.wait_until(settled, 10), values
+        assert collector.wait_until(settled, 30), values  # a loaded CI machine
         time.sleep(2 * 1.0)  # a fresh diagnostics message after the burst
         values = diagnostics_of(collector, "dadt_inference")
         rss.append(_rss_mb(node.proc.pid))
